@@ -1,0 +1,11 @@
+"""OrthoFace core: pure numpy/scipy, no bpy.
+
+Works inside the add-on (``from .core import model``) and on its own::
+
+    sys.path.insert(0, repo_root)
+    import core
+"""
+
+from . import regions, stabilize, model, propagate, mocap, synth  # noqa: F401
+
+__all__ = ["regions", "stabilize", "model", "propagate", "mocap", "synth"]
