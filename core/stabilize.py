@@ -1,0 +1,91 @@
+"""Head-motion removal: a rigid (Kabsch) fit per frame to stable reference markers, vectorised over frames.
+
+Convention: ``world[f] = stabilised[f] @ rotations[f].T + translations[f]``, so the removed motion can be put
+back exactly with :func:`apply_rigid_motion` (or by parenting the stabilised markers to a "head" object that
+carries it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Below this ratio of the second to the first singular value the reference points are (nearly) collinear and
+# the rotation about their line is undetermined.
+_COLLINEAR_RATIO = 1e-6
+
+
+@dataclass
+class RigidMotion:
+    positions: np.ndarray      # (F, M, 3) stabilised; NaN on invalid frames
+    rotations: np.ndarray      # (F, 3, 3); NaN on invalid frames
+    translations: np.ndarray   # (F, 3); NaN on invalid frames
+    invalid_frames: np.ndarray  # indices of frames with < 3 valid (or only collinear) reference markers
+
+
+def _reference_indices(reference, n_markers: int) -> np.ndarray:
+    reference = np.asarray(reference)
+    if reference.dtype == bool:
+        if reference.shape != (n_markers,):
+            raise ValueError(f"reference mask has shape {reference.shape}, expected ({n_markers},)")
+        indices = np.flatnonzero(reference)
+    else:
+        indices = reference.astype(int).ravel()
+        if indices.size and (indices.min() < -n_markers or indices.max() >= n_markers):
+            raise ValueError(f"reference marker index out of range for {n_markers} markers: {indices.tolist()}")
+        indices = np.unique(indices % n_markers)
+    if indices.size < 3:
+        raise ValueError(f"head stabilisation needs at least 3 reference markers, got {indices.size}")
+    return indices
+
+
+def remove_rigid_motion(positions, reference, reference_frame: int = 0) -> RigidMotion:
+    """Remove the rigid head motion that best maps the reference markers of ``reference_frame`` to each frame.
+
+    ``positions`` is (F, M, 3) and may hold NaN gaps; ``reference`` is marker indices or a boolean mask.
+    Frames where fewer than 3 reference markers are valid (or they are collinear) are listed in
+    ``invalid_frames`` and come out as NaN rather than silently wrong.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[2] != 3:
+        raise ValueError(f"positions must be (frames, markers, 3), got {positions.shape}")
+    n_frames, n_markers, _ = positions.shape
+    if not -n_frames <= reference_frame < n_frames:
+        raise ValueError(f"reference_frame {reference_frame} is outside the take's {n_frames} frames")
+    ref = _reference_indices(reference, n_markers)
+    target = positions[reference_frame, ref]                      # (R, 3) the pose to align every frame to
+    if np.isnan(target).any(axis=1).sum() > ref.size - 3:
+        raise ValueError(f"reference frame {reference_frame} has fewer than 3 valid reference markers")
+
+    moving = positions[:, ref]                                   # (F, R, 3)
+    valid = ~(np.isnan(moving).any(axis=2) | np.isnan(target).any(axis=1))   # (F, R)
+    weight = valid.astype(np.float64)
+    count = weight.sum(axis=1)                                    # (F,)
+    safe_count = np.maximum(count, 1.0)[:, None]
+    moving0 = np.where(valid[..., None], moving, 0.0)
+    target0 = np.where(valid[..., None], target[None], 0.0)
+    moving_centroid = moving0.sum(axis=1) / safe_count            # (F, 3)
+    target_centroid = target0.sum(axis=1) / safe_count
+    a = (target0 - target_centroid[:, None]) * weight[..., None]  # reference pose, centred per frame's valid set
+    b = (moving0 - moving_centroid[:, None]) * weight[..., None]
+    covariance = np.einsum("fri,frj->fij", b, a)                  # maps reference pose -> frame
+    u, s, vt = np.linalg.svd(covariance)
+    flip = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= flip[:, None]
+    rotations = u @ vt                                            # R_f: frame ≈ R_f @ reference + t_f
+    translations = moving_centroid - np.einsum("fij,fj->fi", rotations, target_centroid)
+
+    degenerate = s[:, 1] <= _COLLINEAR_RATIO * np.maximum(s[:, 0], np.finfo(float).tiny)
+    invalid = (count < 3) | degenerate
+    rotations[invalid] = np.nan
+    translations[invalid] = np.nan
+    # stabilised = R^T (world - t): row vectors, so (world - t) @ R
+    stabilised = np.einsum("fmi,fij->fmj", positions - translations[:, None], rotations)
+    return RigidMotion(stabilised, rotations, translations, np.flatnonzero(invalid))
+
+
+def apply_rigid_motion(positions, rotations, translations) -> np.ndarray:
+    """Put rigid motion back: ``world[f] = positions[f] @ rotations[f].T + translations[f]``."""
+    positions = np.asarray(positions, dtype=np.float64)
+    return np.einsum("fmj,fij->fmi", positions, rotations) + np.asarray(translations)[:, None]
