@@ -84,10 +84,23 @@ class Hierarchy:
 
 
 def default_hierarchy_for(regions: Sequence[str]) -> dict[str, tuple[str, ...]]:
-    """The default hierarchy, or a flat one (root over all regions) when the regions are not the default 10."""
-    if set(regions) == set(REGION_NAMES):
-        return DEFAULT_HIERARCHY
-    return {"whole_face": tuple(regions)}
+    """The default hierarchy pruned to ``regions`` (a face without forehead markers still has its halves), or a
+    flat one (whole_face over all regions) when some region is not one of the default 10."""
+    present = set(regions)
+    if not present <= set(REGION_NAMES):
+        return {"whole_face": tuple(regions)}
+    pruned: dict[str, tuple[str, ...]] = {}
+
+    def keep(node: str) -> bool:
+        if node not in DEFAULT_HIERARCHY:
+            return node in present
+        kids = tuple(kid for kid in DEFAULT_HIERARCHY[node] if keep(kid))
+        if kids:
+            pruned[node] = kids
+        return bool(kids)
+
+    keep("whole_face")
+    return {node: pruned[node] for node in DEFAULT_HIERARCHY if node in pruned}
 
 
 # Markers that move with the skull, not with expressions: good references for head stabilisation.

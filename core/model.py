@@ -1,0 +1,466 @@
+"""The orthogonal blendshape model: one PCA per face region, plus the hierarchy's node PCAs for propagation.
+
+Each retained eigenvector of a region is a blendshape, and its coefficient is that blendshape's weight::
+
+    markers = mean + Σ_k weight_k · basis_k
+
+Regions own disjoint markers, so the rows of ``basis`` (K, 3·Mm) are orthonormal across the whole face: there is
+no blendshape interference, and projecting is one matrix product.
+
+Marker coordinates are flattened marker-major, ``[x0, y0, z0, x1, y1, z1, …]`` in ``model_labels`` order.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from . import propagate as _propagate
+from .regions import REGION_NAMES, Hierarchy, default_hierarchy_for
+
+FORMAT_VERSION = 1
+# Frames per block when accumulating the covariance: bounds the float64 working copy to ~70 MB at 90 markers.
+CHUNK_FRAMES = 32768
+
+
+class _ClassOrInstanceMethod:
+    """``Model.fit(...)`` builds a new model; ``model.fit(...)`` refits that one (scikit-learn style)."""
+
+    def __init__(self, function):
+        self.function = function
+        self.__doc__ = function.__doc__
+
+    def __get__(self, instance, owner):
+        target = instance if instance is not None else owner()
+
+        def bound(*args, **kwargs):
+            return self.function(target, *args, **kwargs)
+
+        bound.__doc__ = self.__doc__
+        return bound
+
+
+def _check_labels(labels: Sequence[str], what: str) -> list[str]:
+    labels = [str(label) for label in labels]
+    seen, duplicates = set(), []
+    for label in labels:
+        if label in seen and label not in duplicates:
+            duplicates.append(label)
+        seen.add(label)
+    if duplicates:
+        raise ValueError(f"duplicate marker labels in {what}: {duplicates}")
+    return labels
+
+
+def _as_frames(positions, n_labels: int, what: str) -> tuple[np.ndarray, bool]:
+    """(F, M, 3) view of ``positions`` (a single (M, 3) pose becomes one frame); dtype kept to avoid copies."""
+    positions = np.asarray(positions)
+    single = positions.ndim == 2
+    if single:
+        positions = positions[None]
+    if positions.ndim != 3 or positions.shape[2] != 3:
+        raise ValueError(f"{what} must be (frames, markers, 3) or (markers, 3), got shape {positions.shape}")
+    if positions.shape[1] != n_labels:
+        raise ValueError(f"{what} hold {positions.shape[1]} markers but {n_labels} labels were given")
+    if not np.issubdtype(positions.dtype, np.floating):
+        positions = positions.astype(np.float64)
+    return positions, single
+
+
+def _marker_columns(indices: np.ndarray) -> np.ndarray:
+    """Flat xyz column indices of markers ``indices``."""
+    return (np.asarray(indices)[:, None] * 3 + np.arange(3)).ravel()
+
+
+def _top_eigen(covariance: np.ndarray, n_components: int | None, variance_target: float | None):
+    """Leading eigenpairs of a symmetric matrix, largest first, with a deterministic sign per vector."""
+    values, vectors = np.linalg.eigh(covariance)
+    values, vectors = np.clip(values[::-1], 0.0, None), vectors[:, ::-1]
+    total = values.sum()
+    if variance_target is not None:
+        cumulative = np.cumsum(values) / total if total > 0 else np.ones_like(values)
+        n_components = int(np.searchsorted(cumulative, variance_target - 1e-12) + 1)
+        n_components = min(n_components, len(values))
+    vectors = vectors[:, :n_components]
+    # Largest-magnitude entry positive, so refits and other SVD implementations agree on signs.
+    pivot = np.abs(vectors).argmax(axis=0)
+    vectors = vectors * np.sign(vectors[pivot, np.arange(n_components)])
+    retained = float(values[:n_components].sum() / total) if total > 0 else 1.0
+    return values[:n_components], vectors.T, retained
+
+
+class OrthoBlendshapeModel:
+    """Region PCA blendshapes with hierarchical node PCAs.
+
+    Fitted attributes:
+      names              K component names ``"region.k"`` (1-based), in region order
+      basis              (K, 3·Mm) orthonormal rows
+      mean               (3·Mm,) mean marker vector
+      model_labels       Mm modelled markers, region by region
+      regions            region name → its marker labels, in fit order
+      components         node name → retained component count (regions and internal nodes)
+      variance_retained  node name → fraction of that node's variance its components keep
+      explained_variance (K,) variance of each weight in the training take (σ² of the blendshape)
+      weight_covariance  (K, K) covariance of the weights in the training take (cross-region statistics)
+      node_bases         internal node name → (k, 3·Mm) orthonormal rows, zero outside the node's markers
+      hierarchy          the :class:`~core.regions.Hierarchy` over the regions
+      fit_labels         the labels given to ``fit`` (the default for ``project``)
+      n_frames_fit       frames used to fit
+    """
+
+    def __init__(self):
+        self.names: list[str] | None = None
+        self._operator_cache: dict = {}
+
+    # ----------------------------------------------------------------------------------------------- fitting
+    @_ClassOrInstanceMethod
+    def fit(self, positions, labels, regions: Mapping[str, Sequence[str]], leaf_components: int = 3,
+            mid_components: int = 10, root_components: int = 20, leaf_variance: float | None = None,
+            hierarchy: Mapping[str, Sequence[str]] | None = None):
+        """Fit the region PCAs (and node PCAs) to marker frames ``positions`` (F, M, 3) named by ``labels``.
+
+        ``regions`` maps region name → marker labels; markers in no region are not modelled. With
+        ``leaf_variance`` (e.g. 0.9), each region keeps the fewest components reaching that variance instead of
+        ``leaf_components``. Internal nodes keep ``mid_components`` (the root ``root_components``), clipped to
+        what the node's markers and frames can support. The covariance is accumulated in blocks of frames, so
+        memory stays flat in the take's length and float32 input is never copied whole.
+        """
+        labels = _check_labels(labels, "fit labels")
+        positions, _ = _as_frames(positions, len(labels), "fit positions")
+        n_frames = positions.shape[0]
+        region_labels = self._check_regions(regions, labels)
+        for count, name in ((leaf_components, "leaf_components"), (mid_components, "mid_components"),
+                            (root_components, "root_components")):
+            if int(count) != count or count < 1:
+                raise ValueError(f"{name} must be a positive integer, got {count!r}")
+        if leaf_variance is not None and not 0.0 < leaf_variance <= 1.0:
+            raise ValueError(f"leaf_variance must be in (0, 1], got {leaf_variance!r}")
+
+        children = default_hierarchy_for(list(region_labels)) if hierarchy is None else hierarchy
+        tree = Hierarchy(children, list(region_labels))
+
+        model_labels = [label for members in region_labels.values() for label in members]
+        index = {label: i for i, label in enumerate(labels)}
+        marker_indices = np.array([index[label] for label in model_labels])
+        mean, covariance = _chunked_mean_covariance(positions, marker_indices, model_labels)
+
+        if n_frames < 2:
+            raise ValueError(f"fit needs at least 2 frames, got {n_frames}")
+
+        offsets = np.cumsum([0] + [len(m) for m in region_labels.values()])
+        node_columns = {}
+        for r, region in enumerate(region_labels):
+            node_columns[region] = np.arange(3 * offsets[r], 3 * offsets[r + 1])
+        for node in reversed(tree.order):
+            if node in tree.children:
+                node_columns[node] = np.concatenate([node_columns[kid] for kid in tree.children[node]])
+
+        names, rows, variances = [], [], []
+        components, retained = {}, {}
+        n_dims = 3 * len(model_labels)
+        for region in region_labels:
+            columns = node_columns[region]
+            if leaf_variance is None:
+                k = int(leaf_components)
+                if columns.size < k:
+                    raise ValueError(
+                        f"region {region!r} has {columns.size // 3} markers ({columns.size} dimensions), fewer "
+                        f"dimensions than its {k} components")
+            else:
+                k = None
+            if n_frames <= (k or 1):
+                raise ValueError(f"region {region!r} needs more frames than its {k or 1} components to fit; "
+                                 f"the take has {n_frames}")
+            values, vectors, fraction = _top_eigen(covariance[np.ix_(columns, columns)], k, leaf_variance)
+            k = len(values)
+            for j in range(k):
+                row = np.zeros(n_dims)
+                row[columns] = vectors[j]
+                rows.append(row)
+                names.append(f"{region}.{j + 1}")
+            variances.extend(values)
+            components[region], retained[region] = k, fraction
+
+        node_bases = {}
+        for node in tree.internal:
+            columns = node_columns[node]
+            wanted = int(root_components) if node == tree.root else int(mid_components)
+            k = max(1, min(wanted, columns.size, n_frames - 1))
+            _, vectors, fraction = _top_eigen(covariance[np.ix_(columns, columns)], k, None)
+            node_basis = np.zeros((k, n_dims))
+            node_basis[:, columns] = vectors
+            node_bases[node], components[node], retained[node] = node_basis, k, fraction
+
+        self.names = names
+        self.basis = np.array(rows)
+        self.mean = mean
+        self.model_labels = model_labels
+        self.regions = region_labels
+        self.components = components
+        self.variance_retained = retained
+        self.explained_variance = np.array(variances)
+        self.weight_covariance = self.basis @ covariance @ self.basis.T
+        self.node_bases = node_bases
+        self.hierarchy = tree
+        self.fit_labels = labels
+        self.n_frames_fit = n_frames
+        self.hyperparameters = dict(leaf_components=int(leaf_components), mid_components=int(mid_components),
+                                    root_components=int(root_components),
+                                    leaf_variance=float("nan") if leaf_variance is None else float(leaf_variance))
+        self._finish()
+        return self
+
+    @staticmethod
+    def _check_regions(regions, labels) -> dict[str, list[str]]:
+        if not isinstance(regions, Mapping) or not regions:
+            raise ValueError("regions must be a non-empty mapping of region name → marker labels")
+        known = set(labels)
+        owner: dict[str, str] = {}
+        checked = {}
+        for region, members in regions.items():
+            members = [str(m) for m in members]
+            if not members:
+                raise ValueError(f"region {region!r} has no markers")
+            for label in members:
+                if label not in known:
+                    raise ValueError(f"region {region!r} names marker {label!r}, which is not in the take")
+                if label in owner:
+                    raise ValueError(f"marker {label!r} is in two regions: {owner[label]!r} and {region!r}")
+                owner[label] = region
+            checked[str(region)] = members
+        if set(checked) <= set(REGION_NAMES):
+            # The canonical order, so component names and weight columns line up whatever the dict order.
+            checked = {region: checked[region] for region in REGION_NAMES if region in checked}
+        return checked
+
+    def _finish(self):
+        """Derived lookups, rebuilt after fit and load (one source of truth: the stored arrays)."""
+        self._operator_cache = {}
+        self._label_index = {label: i for i, label in enumerate(self.model_labels)}
+        self.region_names = list(self.regions)
+        counts = [self.components[r] for r in self.region_names]
+        starts = np.cumsum([0] + counts)
+        self.region_components = {r: np.arange(starts[i], starts[i + 1]) for i, r in enumerate(self.region_names)}
+        marker_starts = np.cumsum([0] + [len(self.regions[r]) for r in self.region_names])
+        self.region_columns = {r: np.arange(3 * marker_starts[i], 3 * marker_starts[i + 1])
+                               for i, r in enumerate(self.region_names)}
+        self.node_columns = {r: self.region_columns[r] for r in self.region_names}
+        for node in reversed(self.hierarchy.order):
+            if node in self.hierarchy.children:
+                self.node_columns[node] = np.concatenate(
+                    [self.node_columns[kid] for kid in self.hierarchy.children[node]])
+
+    def _require_fitted(self):
+        if self.names is None:
+            raise ValueError("this OrthoBlendshapeModel is not fitted yet: call fit first")
+
+    # ------------------------------------------------------------------------------------ projection and back
+    @property
+    def n_components(self) -> int:
+        self._require_fitted()
+        return len(self.names)
+
+    @property
+    def standard_deviations(self) -> np.ndarray:
+        """σ of each weight in the training take: a shape key value of 1.0 is one σ."""
+        return np.sqrt(self.explained_variance)
+
+    def marker_indices(self, labels: Sequence[str]) -> np.ndarray:
+        """Indices into ``labels`` of the model's markers, in ``model_labels`` order; names what is missing."""
+        position = {label: i for i, label in enumerate(labels)}
+        missing = [label for label in self.model_labels if label not in position]
+        if missing:
+            raise ValueError(f"markers the model needs are missing: {missing}")
+        return np.array([position[label] for label in self.model_labels])
+
+    def project(self, positions, labels: Sequence[str] | None = None) -> np.ndarray:
+        """Weights (F, K), or (K,) for one (M, 3) pose, of frames holding the markers named by ``labels``.
+
+        ``labels`` defaults to the labels given to ``fit``; any order or superset works, since the model's
+        markers are picked by name. A frame with a NaN model marker gets NaN weights.
+        """
+        self._require_fitted()
+        labels = self.fit_labels if labels is None else _check_labels(labels, "project labels")
+        positions, single = _as_frames(positions, len(labels), "project positions")
+        indices = self.marker_indices(labels)
+        weights = np.empty((positions.shape[0], self.n_components))
+        for start in range(0, positions.shape[0], CHUNK_FRAMES):
+            block = positions[start:start + CHUNK_FRAMES][:, indices].reshape(-1, self.basis.shape[1])
+            weights[start:start + CHUNK_FRAMES] = (block - self.mean) @ self.basis.T
+        return weights[0] if single else weights
+
+    def _check_weights(self, weights, what: str) -> tuple[np.ndarray, bool]:
+        self._require_fitted()
+        weights = np.asarray(weights, dtype=np.float64)
+        single = weights.ndim == 1
+        if single:
+            weights = weights[None]
+        if weights.ndim != 2 or weights.shape[1] != self.n_components:
+            raise ValueError(f"{what} must be (frames, {self.n_components}) or ({self.n_components},), "
+                             f"got shape {weights.shape}")
+        return weights, single
+
+    def reconstruct(self, weights) -> np.ndarray:
+        """Marker positions (F, Mm, 3) or (Mm, 3) of ``weights``, in ``model_labels`` order."""
+        weights, single = self._check_weights(weights, "weights")
+        flat = self.mean + weights @ self.basis
+        out = flat.reshape(weights.shape[0], -1, 3)
+        return out[0] if single else out
+
+    def residuals(self, positions, labels: Sequence[str] | None = None) -> np.ndarray:
+        """Per-frame residual of the model's markers: original − reconstruction (what the 30 weights miss)."""
+        labels = self.fit_labels if labels is None else labels
+        frames, single = _as_frames(positions, len(labels), "positions")
+        picked = frames[:, self.marker_indices(labels)]
+        residual = picked - self.reconstruct(self.project(frames, labels))
+        return residual[0] if single else residual
+
+    def apply_edit(self, positions, weights_before, weights_after, labels: Sequence[str] | None = None):
+        """``positions`` with the model's markers moved by reconstruct(after) − reconstruct(before).
+
+        Each frame keeps its residual, so unedited weights give back the original exactly and an edit changes
+        only what the user changed. ``positions`` may hold other markers (by ``labels``): they are untouched.
+        Returns a new float64 array of ``positions``' shape.
+        """
+        labels = self.fit_labels if labels is None else labels
+        frames, single = _as_frames(positions, len(labels), "positions")
+        before, _ = self._check_weights(weights_before, "weights_before")
+        after, _ = self._check_weights(weights_after, "weights_after")
+        if before.shape != after.shape or before.shape[0] != frames.shape[0]:
+            raise ValueError(f"apply_edit needs one weight row per frame: positions have {frames.shape[0]} "
+                             f"frames, weights {before.shape[0]} and {after.shape[0]}")
+        out = np.array(frames, dtype=np.float64)
+        delta = ((after - before) @ self.basis).reshape(frames.shape[0], -1, 3)
+        out[:, self.marker_indices(labels)] += delta
+        return out[0] if single else out
+
+    # ------------------------------------------------------------------------------------------- propagation
+    def propagate(self, weights, edited, locked=(), method: str = _propagate.DEFAULT_METHOD) -> np.ndarray:
+        """New weights after the user changed some regions' weights from ``weights`` to ``edited``.
+
+        See :mod:`core.propagate` for the methods. Locked regions' weights come back bit-identical;
+        ``"pinned"`` and ``"conditional"`` return the edited regions' weights exactly as edited.
+        """
+        return _propagate.propagate(self, weights, edited, locked, method)
+
+    # --------------------------------------------------------------------------------------------- storage
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """Plain arrays and strings only (no objects), for ``.npz`` files and .blend ID properties."""
+        self._require_fitted()
+        tree = self.hierarchy
+        data = {
+            "format_version": np.array(FORMAT_VERSION),
+            "names": np.array(self.names, dtype=str),
+            "basis": self.basis,
+            "mean": self.mean,
+            "model_labels": np.array(self.model_labels, dtype=str),
+            "fit_labels": np.array(self.fit_labels, dtype=str),
+            "region_names": np.array(self.region_names, dtype=str),
+            "region_marker_counts": np.array([len(self.regions[r]) for r in self.region_names]),
+            "explained_variance": self.explained_variance,
+            "weight_covariance": self.weight_covariance,
+            "node_names": np.array(tree.order, dtype=str),
+            "node_parents": np.array([tree.parent.get(n, "") for n in tree.order], dtype=str),
+            "node_components": np.array([self.components[n] for n in tree.order]),
+            "node_variance_retained": np.array([self.variance_retained[n] for n in tree.order]),
+            "n_frames_fit": np.array(self.n_frames_fit),
+            "hyperparameters": np.array([self.hyperparameters[k] for k in sorted(self.hyperparameters)]),
+            "hyperparameter_names": np.array(sorted(self.hyperparameters), dtype=str),
+        }
+        for node, node_basis in self.node_bases.items():
+            data[f"node_basis:{node}"] = node_basis
+        return data
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, np.ndarray]) -> "OrthoBlendshapeModel":
+        try:
+            version = int(np.asarray(data["format_version"]))
+            if version != FORMAT_VERSION:
+                raise ValueError(f"model format version {version} is not supported (expected {FORMAT_VERSION})")
+            model = cls()
+            strings = lambda key: [str(s) for s in np.asarray(data[key]).ravel()]  # noqa: E731
+            model.names = strings("names")
+            model.basis = np.asarray(data["basis"], dtype=np.float64)
+            model.mean = np.asarray(data["mean"], dtype=np.float64)
+            model.model_labels = strings("model_labels")
+            model.fit_labels = strings("fit_labels")
+            counts = np.asarray(data["region_marker_counts"]).astype(int).ravel()
+            starts = np.cumsum(np.concatenate([[0], counts]))
+            model.regions = {region: model.model_labels[starts[i]:starts[i + 1]]
+                             for i, region in enumerate(strings("region_names"))}
+            model.explained_variance = np.asarray(data["explained_variance"], dtype=np.float64)
+            model.weight_covariance = np.asarray(data["weight_covariance"], dtype=np.float64)
+            nodes, parents = strings("node_names"), strings("node_parents")
+            children: dict[str, list[str]] = {}
+            for node, parent in zip(nodes, parents):
+                if parent:
+                    children.setdefault(parent, []).append(node)
+            model.hierarchy = Hierarchy(children, list(model.regions))
+            comps = np.asarray(data["node_components"]).astype(int).ravel()
+            variance = np.asarray(data["node_variance_retained"], dtype=np.float64).ravel()
+            model.components = {n: int(c) for n, c in zip(nodes, comps)}
+            model.variance_retained = {n: float(v) for n, v in zip(nodes, variance)}
+            model.node_bases = {n: np.asarray(data[f"node_basis:{n}"], dtype=np.float64)
+                                for n in model.hierarchy.internal}
+            model.n_frames_fit = int(np.asarray(data["n_frames_fit"]))
+            model.hyperparameters = dict(zip(strings("hyperparameter_names"),
+                                             np.asarray(data["hyperparameters"], dtype=float).ravel().tolist()))
+        except KeyError as error:
+            raise ValueError(f"stored model is missing the array {error.args[0]!r}") from None
+        n_dims = 3 * len(model.model_labels)
+        if model.basis.shape != (len(model.names), n_dims) or model.mean.shape != (n_dims,):
+            raise ValueError(f"stored model arrays disagree: basis {model.basis.shape}, mean {model.mean.shape}, "
+                             f"{len(model.names)} names, {len(model.model_labels)} markers")
+        model._finish()
+        return model
+
+    def save(self, path) -> None:
+        np.savez(path, **self.to_dict())
+
+    @classmethod
+    def load(cls, path) -> "OrthoBlendshapeModel":
+        with np.load(path, allow_pickle=False) as data:
+            return cls.from_dict({key: data[key] for key in data.files})
+
+
+def _chunked_mean_covariance(positions: np.ndarray, marker_indices: np.ndarray, model_labels: list[str]):
+    """Mean and covariance of the chosen markers' flat coordinates, accumulated over blocks of frames.
+
+    Values are shifted by the first frame before squaring, so centimetre-scale offsets do not swamp
+    millimetre-scale motion in the sums.
+    """
+    n_frames = positions.shape[0]
+    if n_frames == 0:
+        raise ValueError("fit positions hold no frames")
+    n_dims = 3 * marker_indices.size
+    shift = positions[0, marker_indices].reshape(n_dims).astype(np.float64)
+    if np.isnan(shift).any():
+        _raise_nan(positions[:1], marker_indices, model_labels, 0)
+    total = np.zeros(n_dims)
+    products = np.zeros((n_dims, n_dims))
+    whole = np.array_equal(marker_indices, np.arange(positions.shape[1]))
+    for start in range(0, n_frames, CHUNK_FRAMES):
+        block = positions[start:start + CHUNK_FRAMES]
+        block = block if whole else block[:, marker_indices]
+        block = block.reshape(-1, n_dims).astype(np.float64) - shift
+        if np.isnan(block).any():
+            _raise_nan(block.reshape(-1, marker_indices.size, 3), np.arange(marker_indices.size), model_labels,
+                       start)
+        total += block.sum(axis=0)
+        products += block.T @ block
+    centred_mean = total / n_frames
+    covariance = (products - n_frames * np.outer(centred_mean, centred_mean)) / max(n_frames - 1, 1)
+    return shift + centred_mean, (covariance + covariance.T) / 2
+
+
+def _raise_nan(block, indices, labels, frame_offset):
+    bad = np.isnan(block[:, indices]).any(axis=2)
+    frame, marker = np.argwhere(bad)[0]
+    count = int(bad.any(axis=0).sum())
+    raise ValueError(f"fit positions contain NaN (a gap): marker {labels[marker]!r} at frame "
+                     f"{frame_offset + frame} (and {count - 1} other markers in that block); fill or drop gap "
+                     f"frames before fitting")
+
+
+__all__ = ["OrthoBlendshapeModel"]

@@ -1,0 +1,159 @@
+"""Constrained propagation: when the animator changes some regions' weights, move the rest of the face to match.
+
+Three methods, all linear in the edit, so each (edited regions, locked regions, method) pattern compiles once into
+a small matrix ``T`` (edited components × K) and a batch of frames costs one matrix product:
+
+``"hierarchical"`` — Li & Deng (2008) Figure 7, after Zhang et al. (2003). Start at the edited leaf, go up to the
+    root, then down breadth-first, visiting each node once (:func:`visit_order`). At each node the node's part of
+    the marker change δV is orthogonally projected onto the node's retained components. Locked leaves are not
+    processed and locked markers are never updated at parent nodes. Projection also rewrites the edited markers,
+    so the animator's edit shrinks.
+``"pinned"`` — the same traversal, but a node that holds known coordinates (edited and locked markers) solves
+    least squares for its component coefficients on those coordinates only and updates only the other markers;
+    a node with none projects like ``"hierarchical"``. The edit stays exact.
+``"conditional"`` — the Gaussian conditional expectation of the free regions' weights given the edited and
+    locked regions' weights, from the training take's weight covariance (ridge-regularised). Statistically
+    optimal for a Gaussian face, and the default: it predicts best on held-out real takes (README, benchmark).
+
+Several edited regions are handled together: a frame's edited set is the regions whose weights differ there,
+and frames are grouped by that set. For ``"hierarchical"`` and ``"pinned"`` the up phase visits all edited
+leaves first (in hierarchy order), then their ancestors level by level, deepest first.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+
+METHODS = ("hierarchical", "pinned", "conditional")
+DEFAULT_METHOD = "conditional"
+# Ridge added to the known-weights covariance, relative to its mean variance: keeps the solve well posed when
+# regions are strongly correlated, and shrinks toward "no propagation" where the data says little.
+CONDITIONAL_RIDGE = 1e-2
+
+
+def visit_order(hierarchy, edited: Iterable[str], locked: Iterable[str] = ()) -> list[str]:
+    """Nodes in the order Figure 7 processes them: edited leaves and their ancestors deepest first (up), then
+    every other node breadth-first from the root (down). Each node once; locked leaves never."""
+    edited, locked = list(edited), set(locked)
+    rank = {node: i for i, node in enumerate(hierarchy.order)}
+    upward = set(edited)
+    for leaf in edited:
+        upward.update(hierarchy.ancestors(leaf))
+    order = sorted(upward, key=lambda node: (-hierarchy.depth[node], rank[node]))
+    seen = set(order)
+    order += [node for node in hierarchy.order if node not in seen and node not in locked]
+    return order
+
+
+def _node_basis(model, node: str) -> np.ndarray:
+    """(k, D) orthonormal rows of a node's subspace, zero outside its markers."""
+    if node in model.node_bases:
+        return model.node_bases[node]
+    return model.basis[model.region_components[node]]
+
+
+def _traversal_operator(model, edited: tuple, locked: tuple, pinned: bool) -> np.ndarray:
+    """Run the traversal on the unit edits of every edited component at once (rows of ``delta``)."""
+    n_dims = model.basis.shape[1]
+    edited_rows = np.concatenate([model.region_components[r] for r in edited])
+    delta = model.basis[edited_rows].copy()            # marker change of a unit step in each edited weight
+    is_edited = np.zeros(n_dims, bool)
+    is_locked = np.zeros(n_dims, bool)
+    for region in edited:
+        is_edited[model.region_columns[region]] = True
+    for region in locked:
+        is_locked[model.region_columns[region]] = True
+    for node in visit_order(model.hierarchy, edited, locked):
+        basis = _node_basis(model, node)
+        in_node = np.zeros(n_dims, bool)
+        in_node[model.node_columns[node]] = True
+        known = in_node & (is_edited | is_locked)
+        if pinned and known.any():
+            unknown = in_node & ~known
+            if unknown.any():
+                coefficients, *_ = np.linalg.lstsq(basis[:, known].T, delta[:, known].T, rcond=None)
+                delta[:, unknown] = coefficients.T @ basis[:, unknown]
+        else:
+            update = in_node & ~is_locked
+            projected = (delta @ basis.T) @ basis
+            delta[:, update] = projected[:, update]
+    return delta @ model.basis.T
+
+
+def _conditional_operator(model, edited: tuple, locked: tuple) -> np.ndarray:
+    n_components = model.n_components
+    edited_rows = np.concatenate([model.region_components[r] for r in edited])
+    locked_rows = (np.concatenate([model.region_components[r] for r in locked]) if locked
+                   else np.zeros(0, int))
+    known = np.concatenate([edited_rows, locked_rows])
+    free = np.setdiff1d(np.arange(n_components), known)
+    covariance = model.weight_covariance
+    known_cov = covariance[np.ix_(known, known)]
+    ridge = CONDITIONAL_RIDGE * np.trace(known_cov) / max(known.size, 1)
+    # E[w_free | w_known] change = Σ_fk Σ_kk⁻¹ δw_known, with δw_locked = 0: only the edited columns matter.
+    gain = np.linalg.solve(known_cov + ridge * np.eye(known.size), covariance[np.ix_(known, free)])
+    operator = np.zeros((edited_rows.size, n_components))
+    operator[np.arange(edited_rows.size), edited_rows] = 1.0
+    operator[:, free] = gain[:edited_rows.size]
+    return operator
+
+
+def operator(model, edited: tuple, locked: tuple, method: str) -> np.ndarray:
+    """(edited components × K) matrix mapping an edit of the edited regions' weights to the change of all
+    weights; cached per pattern on the model."""
+    key = (edited, locked, method)
+    cached = model._operator_cache.get(key)
+    if cached is None:
+        if method == "conditional":
+            cached = _conditional_operator(model, edited, locked)
+        else:
+            cached = _traversal_operator(model, edited, locked, pinned=method == "pinned")
+        model._operator_cache[key] = cached
+    return cached
+
+
+def _region_starts(model) -> np.ndarray:
+    return np.array([model.region_components[r][0] for r in model.region_names])
+
+
+def propagate(model, weights, edited, locked=(), method: str = DEFAULT_METHOD) -> np.ndarray:
+    """New weights (same shape) after the user moved some regions from ``weights`` to ``edited``.
+
+    ``weights`` and ``edited`` are (K,) or (F, K); ``locked`` names regions that must not move. Frames where no
+    region changed come back unchanged. Nothing is modified in place.
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown propagation method {method!r}; choose one of {list(METHODS)}")
+    before, single = model._check_weights(weights, "weights")
+    after, _ = model._check_weights(edited, "edited weights")
+    if before.shape != after.shape:
+        raise ValueError(f"weights {before.shape} and edited weights {after.shape} differ in shape")
+    if isinstance(locked, str):
+        locked = (locked,)
+    unknown = [r for r in locked if r not in model.regions]
+    if unknown:
+        raise ValueError(f"unknown locked regions {unknown}; the model's regions are {model.region_names}")
+    locked = tuple(r for r in model.region_names if r in set(locked))
+
+    changed = ~((before == after) | (np.isnan(before) & np.isnan(after)))
+    region_changed = np.logical_or.reduceat(changed, _region_starts(model), axis=1)      # (F, R)
+    for region in locked:
+        if region_changed[:, model.region_names.index(region)].any():
+            raise ValueError(f"region {region!r} is both edited and locked: unlock it or undo its edit")
+
+    result = before.copy()
+    codes = region_changed @ (1 << np.arange(len(model.region_names), dtype=np.int64))
+    for code in np.unique(codes[codes != 0]):
+        frames = np.flatnonzero(codes == code)
+        edited_regions = tuple(r for i, r in enumerate(model.region_names) if code >> i & 1)
+        columns = np.concatenate([model.region_components[r] for r in edited_regions])
+        matrix = operator(model, edited_regions, locked, method)
+        result[frames] = before[frames] + (after[frames][:, columns] - before[frames][:, columns]) @ matrix
+        if method != "hierarchical":
+            result[np.ix_(frames, columns)] = after[np.ix_(frames, columns)]
+    for region in locked:
+        columns = model.region_components[region]
+        result[:, columns] = before[:, columns]
+    return result[0] if single else result
