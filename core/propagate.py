@@ -30,7 +30,7 @@ METHODS = ("hierarchical", "pinned", "conditional")
 DEFAULT_METHOD = "conditional"
 # Ridge added to the known-weights covariance, relative to its mean variance: keeps the solve well posed when
 # regions are strongly correlated, and shrinks toward "no propagation" where the data says little.
-CONDITIONAL_RIDGE = 1e-2
+CONDITIONAL_RIDGE = 0.3
 
 
 def visit_order(hierarchy, edited: Iterable[str], locked: Iterable[str] = ()) -> list[str]:
