@@ -271,7 +271,8 @@ class OrthoBlendshapeModel:
         position = {label: i for i, label in enumerate(labels)}
         missing = [label for label in self.model_labels if label not in position]
         if missing:
-            raise ValueError(f"markers the model needs are missing: {missing}")
+            shown = missing if len(missing) <= 12 else missing[:12] + [f"… {len(missing) - 12} more"]
+            raise ValueError(f"{len(missing)} markers the model needs are missing: {shown}")
         return np.array([position[label] for label in self.model_labels])
 
     def project(self, positions, labels: Sequence[str] | None = None) -> np.ndarray:
