@@ -1,0 +1,444 @@
+"""The only bpy <-> numpy adapters of OrthoFace: F-curves, actions, slots and channelbags, in bulk.
+
+Every read and write of animation data in the add-on goes through this module, so there is one place that
+knows the two action APIs Blender has had since 4.2:
+
+* **legacy** (Blender 4.2 / 4.3): ``action.fcurves`` and ``action.groups``; one action per animated ID.
+* **layered** (Blender 4.4+, the only one in 5.0): an action holds *slots*; an ID plays one slot
+  (``anim_data.action_slot``); the slot's F-curves live in a *channelbag* of the action's first keyframe strip
+  (``bpy_extras.anim_utils.action_ensure_channelbag_for_slot``). Several IDs may share one action, each with
+  its own slot.
+
+Rules kept here:
+
+* Bulk only: keys are written with ``keyframe_points.add(n)`` + ``foreach_set("co")`` (+ ``"interpolation"``)
+  and read with ``foreach_get``; never ``keyframe_insert`` or a Python loop over keys.
+* Interpolation codes are written as ``uint8`` arrays: that matches Blender's raw storage and takes Blender's
+  fast path (an ``int32`` array is ~20x slower there).
+* ``fcurve.update()`` (sort + handle recalculation, about twice the cost of writing ``co``) is called only when
+  it is needed: when the keys are not strictly increasing in frame, or use BEZIER (or easing) interpolation. Keys that are sorted, unique and LINEAR/CONSTANT are evaluated by Blender without looking at
+  their handles (this is what Blender's own ``anim_utils`` baking does); their handles are left at Blender's
+  defaults and are recalculated by Blender's editors as soon as a key is edited. Pass ``recalc_handles=True``
+  to force the update.
+* Frames and values cross as float64 numpy arrays; Blender stores both as float32.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import bpy
+import numpy as np
+
+# ----------------------------------------------------------------------------------------------------------
+# Version compatibility
+
+#: True on Blender 4.4+ (slotted, layered actions); False on 4.2/4.3 (``Action.fcurves`` only). 4.4/4.5 also
+#: keep ``Action.fcurves`` as a compatibility proxy; we use slots wherever they exist.
+LAYERED_ACTIONS: bool = "slots" in bpy.types.Action.bl_rna.properties
+
+_INTERPOLATION = {item.identifier: item.value
+                  for item in bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items}
+_NO_HANDLES = {_INTERPOLATION["CONSTANT"], _INTERPOLATION["LINEAR"]}
+
+
+def interpolation_code(name: str | int) -> int:
+    """Blender's integer code of a keyframe interpolation name ('CONSTANT', 'LINEAR', 'BEZIER', ...)."""
+    if isinstance(name, (int, np.integer)):
+        return int(name)
+    try:
+        return _INTERPOLATION[name]
+    except KeyError:
+        raise ValueError(f"unknown keyframe interpolation {name!r}; one of {sorted(_INTERPOLATION)}") from None
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Actions, slots, channelbags
+
+def ensure_action(id_data, name: str | None = None, *, action=None):
+    """The action that animates ``id_data``, created and assigned if there is none.
+
+    ``name`` names a new action (default: the ID's name). ``action`` assigns that existing action instead of
+    creating one: on layered builds several IDs can share it, each getting its own slot; on legacy builds an
+    action animates one ID, so pass ``action`` there only for a fresh action.
+    On layered builds the ID always ends with a slot assigned (a new one, named after the ID, if needed).
+    """
+    anim_data = id_data.animation_data or id_data.animation_data_create()
+    if anim_data.action is None:
+        if action is None:
+            action = bpy.data.actions.new(name or id_data.name)
+            if not LAYERED_ACTIONS and hasattr(action, "id_root"):
+                action.id_root = id_data.id_type
+        anim_data.action = action
+    action = anim_data.action
+    if LAYERED_ACTIONS:
+        slot = anim_data.action_slot
+        if slot is None or (hasattr(slot, "users") and any(user != id_data for user in slot.users())):
+            slot = action.slots.new(id_type=id_data.id_type, name=id_data.name)
+            anim_data.action_slot = slot
+    return action
+
+
+def ensure_slot(id_data):
+    """Layered builds: the slot ``id_data`` plays (after :func:`ensure_action`). Legacy: None."""
+    if not LAYERED_ACTIONS:
+        return None
+    ensure_action(id_data)
+    return id_data.animation_data.action_slot
+
+
+def channelbag(id_data, create: bool = False):
+    """Layered builds: the channelbag of ``id_data``'s assigned action and slot (None if there is none and
+    ``create`` is False). Legacy builds: None."""
+    if not LAYERED_ACTIONS:
+        return None
+    anim_data = id_data.animation_data
+    if create:
+        ensure_action(id_data)
+        anim_data = id_data.animation_data
+        from bpy_extras import anim_utils
+        return anim_utils.action_ensure_channelbag_for_slot(anim_data.action, anim_data.action_slot)
+    if anim_data is None or anim_data.action is None or anim_data.action_slot is None:
+        return None
+    for layer in anim_data.action.layers:
+        for strip in layer.strips:
+            bag = strip.channelbag(anim_data.action_slot)
+            if bag is not None:
+                return bag
+    return None
+
+
+def fcurve_collection(id_data, create: bool = False):
+    """The F-curve collection that animates ``id_data``: ``action.fcurves`` (legacy) or the channelbag's
+    ``fcurves`` (layered). None when the ID has no animation and ``create`` is False."""
+    if LAYERED_ACTIONS:
+        bag = channelbag(id_data, create=create)
+        return None if bag is None else bag.fcurves
+    anim_data = id_data.animation_data
+    if create:
+        ensure_action(id_data)
+        anim_data = id_data.animation_data
+    if anim_data is None or anim_data.action is None:
+        return None
+    return anim_data.action.fcurves
+
+
+def find_fcurve(id_data, data_path: str, index: int = 0):
+    """The F-curve of ``data_path[index]`` on ``id_data``, or None."""
+    fcurves = fcurve_collection(id_data)
+    if fcurves is None:
+        return None
+    return fcurves.find(data_path, index=index)
+
+
+def ensure_fcurve(id_data, data_path: str, index: int = 0, group: str = ""):
+    """The F-curve of ``data_path[index]`` on ``id_data``, created (in channel group ``group``) if missing."""
+    fcurves = fcurve_collection(id_data, create=True)
+    fcurve = fcurves.find(data_path, index=index)
+    if fcurve is None:
+        if LAYERED_ACTIONS:
+            fcurve = fcurves.new(data_path, index=index, group_name=group)
+        else:
+            fcurve = fcurves.new(data_path, index=index, action_group=group)
+    return fcurve
+
+
+def remove_fcurves(id_data, data_paths: Iterable[str] | None = None) -> int:
+    """Remove ``id_data``'s F-curves of the given data paths (all when None). Returns how many."""
+    fcurves = fcurve_collection(id_data)
+    if fcurves is None:
+        return 0
+    wanted = None if data_paths is None else set(data_paths)
+    doomed = [fc for fc in fcurves if wanted is None or fc.data_path in wanted]
+    for fcurve in doomed:
+        fcurves.remove(fcurve)
+    return len(doomed)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Keys: write and read one F-curve in bulk
+
+def write_keys(fcurve, frames, values, interpolation="LINEAR", *, replace: bool = True,
+               recalc_handles: bool | None = None) -> int:
+    """Write keys ``(frames[i], values[i])`` on ``fcurve`` in bulk; returns the number of keys written.
+
+    ``interpolation`` is one name/code for all keys or a per-key array of codes (``uint8``).
+    ``replace`` clears the curve's existing keys first; otherwise the new keys are merged in (a new key on the
+    frame of an existing key replaces it; the merge is done in numpy and written back in one go).
+    ``recalc_handles``: None = only when needed (see the module docstring), True/False to force.
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    values = np.asarray(values, dtype=np.float64).ravel()
+    if frames.shape != values.shape:
+        raise ValueError(f"write_keys: {frames.size} frames but {values.size} values")
+    if np.isscalar(interpolation) or isinstance(interpolation, str):
+        codes = np.full(frames.size, interpolation_code(interpolation), dtype=np.uint8)
+    else:
+        codes = np.asarray(interpolation, dtype=np.uint8).ravel()
+        if codes.size != frames.size:
+            raise ValueError(f"write_keys: {codes.size} interpolation codes for {frames.size} keys")
+    points = fcurve.keyframe_points
+    if not replace and len(points):
+        # Merge in numpy: new keys replace old keys on the same frame; the result is sorted.
+        old_co, old_codes = _read_co(points), _read_codes(points)
+        keep = ~np.isin(np.round(old_co[:, 0], 4), np.round(frames, 4))
+        frames = np.concatenate([old_co[keep, 0], frames])
+        values = np.concatenate([old_co[keep, 1], values])
+        codes = np.concatenate([old_codes[keep], codes])
+        order = np.argsort(frames, kind="stable")
+        frames, values, codes = frames[order], values[order], codes[order]
+    if len(points):
+        points.clear()
+    if frames.size == 0:
+        return 0
+    co = np.empty((frames.size, 2), dtype=np.float32)
+    co[:, 0] = frames
+    co[:, 1] = values
+    points.add(frames.size)
+    points.foreach_set("co", co.ravel())
+    points.foreach_set("interpolation", codes)
+    if recalc_handles is None:
+        increasing = bool(np.all(np.diff(co[:, 0]) > 0))
+        recalc_handles = not increasing or not set(np.unique(codes).tolist()) <= _NO_HANDLES
+    if recalc_handles:
+        fcurve.update()
+    return int(frames.size)
+
+
+def _read_co(points) -> np.ndarray:
+    buffer = np.empty(2 * len(points), dtype=np.float32)
+    points.foreach_get("co", buffer)
+    return buffer.reshape(-1, 2).astype(np.float64)
+
+
+def _read_codes(points) -> np.ndarray:
+    buffer = np.empty(len(points), dtype=np.uint8)
+    points.foreach_get("interpolation", buffer)
+    return buffer
+
+
+def read_fcurve_keys(fcurve) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames, values)`` of all keys of ``fcurve`` (float64 arrays, in the curve's order), in bulk."""
+    co = _read_co(fcurve.keyframe_points)
+    return co[:, 0].copy(), co[:, 1].copy()
+
+
+def read_fcurve_interpolation(fcurve) -> np.ndarray:
+    """Per-key interpolation codes (``uint8``) of ``fcurve``; compare with :func:`interpolation_code`."""
+    return _read_codes(fcurve.keyframe_points)
+
+
+@dataclass
+class FCurveSpec:
+    """One F-curve to write: ``data_path[index]`` with keys ``(frames, values)`` in channel group ``group``.
+    ``interpolation``: a name/code for all keys or a per-key ``uint8`` array of codes."""
+
+    data_path: str
+    index: int
+    frames: Sequence[float] | np.ndarray
+    values: Sequence[float] | np.ndarray
+    group: str = ""
+    interpolation: str | int | np.ndarray = "LINEAR"
+
+
+def write_fcurves(id_data, specs: Iterable[FCurveSpec], *, action_name: str | None = None, action=None,
+                  replace: bool = True, recalc_handles: bool | None = None) -> list:
+    """Create (or reuse) ``id_data``'s F-curves for each spec and write their keys in bulk.
+
+    The action is made with :func:`ensure_action` (``action_name`` / shared ``action``); returns the
+    F-curves in spec order. A spec with no keys still creates its (empty) F-curve.
+    """
+    if id_data.animation_data is None or id_data.animation_data.action is None:
+        ensure_action(id_data, action_name, action=action)
+    curves = []
+    for spec in specs:
+        fcurve = ensure_fcurve(id_data, spec.data_path, spec.index, spec.group)
+        write_keys(fcurve, spec.frames, spec.values, spec.interpolation, replace=replace,
+                   recalc_handles=recalc_handles)
+        curves.append(fcurve)
+    return curves
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Sampling
+
+def sample_fcurve(fcurve, frames, default: float = np.nan) -> np.ndarray:
+    """Values of ``fcurve`` at ``frames`` (float64), computed in numpy from the keys read in bulk.
+
+    Exact for CONSTANT and LINEAR keys (and for any key sitting on a sampled frame), with Blender's constant
+    extrapolation before the first and after the last key. Segments that start with any other interpolation
+    (BEZIER, easing) fall back to ``fcurve.evaluate`` for the frames inside them: correct but one Python call
+    per frame. F-curve modifiers and NLA are ignored. A curve with no keys gives ``default``.
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    key_frames, key_values = read_fcurve_keys(fcurve)
+    if key_frames.size == 0:
+        return np.full(frames.shape, default, dtype=np.float64)
+    codes = read_fcurve_interpolation(fcurve)
+    if key_frames.size > 1 and np.any(np.diff(key_frames) < 0):
+        order = np.argsort(key_frames, kind="stable")
+        key_frames, key_values, codes = key_frames[order], key_values[order], codes[order]
+    out = np.interp(frames, key_frames, key_values)
+    # Segment of each sample: key k <= frame < key k+1 (clamped to the ends, which extrapolate as constant).
+    seg = np.searchsorted(key_frames, frames, side="right") - 1
+    inside = (seg >= 0) & (seg < key_frames.size - 1)
+    seg_codes = np.where(inside, codes[np.clip(seg, 0, key_frames.size - 1)], _INTERPOLATION["LINEAR"])
+    constant = inside & (seg_codes == _INTERPOLATION["CONSTANT"])
+    out[constant] = key_values[seg[constant]]
+    other = inside & ~np.isin(seg_codes, list(_NO_HANDLES))
+    if np.any(other):
+        on_key = np.isin(frames, key_frames)
+        for i in np.flatnonzero(other & ~on_key):
+            out[i] = fcurve.evaluate(float(frames[i]))
+    return out
+
+
+def sample_fcurves(id_data, channels: Sequence[tuple[str, int]], frames, default: float = np.nan) -> np.ndarray:
+    """``(len(frames), len(channels))`` values of ``id_data``'s F-curves ``(data_path, index)`` at ``frames``.
+
+    Each curve is read in bulk and interpolated with :func:`sample_fcurve` (exact for LINEAR/CONSTANT keys,
+    per-frame ``fcurve.evaluate`` only inside other segments). A missing curve gives ``default``.
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    out = np.full((frames.size, len(channels)), default, dtype=np.float64)
+    fcurves = fcurve_collection(id_data)
+    if fcurves is None:
+        return out
+    for column, (data_path, index) in enumerate(channels):
+        fcurve = fcurves.find(data_path, index=index)
+        if fcurve is not None:
+            out[:, column] = sample_fcurve(fcurve, frames, default)
+    return out
+
+
+def keys_on_frames(fcurve, frames, tolerance: float = 1e-3) -> np.ndarray:
+    """Values of the keys of ``fcurve`` that sit on ``frames`` (within ``tolerance`` frames), NaN on frames
+    without a key. This is how a take's gaps come back: a gap is a frame with no key."""
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    out = np.full(frames.shape, np.nan)
+    key_frames, key_values = read_fcurve_keys(fcurve)
+    if key_frames.size == 0 or frames.size == 0:
+        return out
+    order = np.argsort(frames, kind="stable")
+    sorted_frames = frames[order]
+    pos = np.clip(np.searchsorted(sorted_frames, key_frames), 0, frames.size - 1)
+    before = np.clip(pos - 1, 0, frames.size - 1)
+    nearest = np.where(np.abs(sorted_frames[before] - key_frames) < np.abs(sorted_frames[pos] - key_frames),
+                       before, pos)
+    hit = np.abs(sorted_frames[nearest] - key_frames) <= tolerance
+    out[order[nearest[hit]]] = key_values[hit]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Marker empties: (F, M, 3) location arrays <-> location F-curves
+
+def gap_interpolation(valid: np.ndarray, interpolation: str = "LINEAR") -> np.ndarray:
+    """Per-key interpolation codes for the valid samples of one channel: ``interpolation`` everywhere except
+    on the last key before a gap, which is CONSTANT, so the curve holds that value across the gap instead of
+    drawing a line through it."""
+    valid = np.asarray(valid, dtype=bool)
+    idx = np.flatnonzero(valid)
+    codes = np.full(idx.size, interpolation_code(interpolation), dtype=np.uint8)
+    if idx.size > 1:
+        codes[:-1][np.diff(idx) > 1] = _INTERPOLATION["CONSTANT"]
+    return codes
+
+
+def write_locations(objects: Sequence, frames, positions, *, action=None, action_names: Sequence[str] | None = None,
+                    group: str = "Object Transforms", interpolation: str = "LINEAR",
+                    data_path: str = "location", progress=None) -> int:
+    """Key ``objects[m].<data_path>`` to ``positions[:, m]`` at ``frames``, in bulk; returns the key count.
+
+    ``positions`` is (F, M, 3) (or (F, M, k) for a k-vector ``data_path``) with NaN where a sample is
+    missing: those frames get no key (each channel's key arrays are split around them) and the key before a
+    gap is CONSTANT, so the curve holds its last value across the gap (see :func:`gap_interpolation`).
+    ``action``: one shared action for all objects (layered builds, one slot each); otherwise each object gets
+    its own action, named ``action_names[m]`` (default the object's name). Existing keys of the channels are
+    replaced. ``progress(m)`` is called after each object.
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[:2] != (frames.size, len(objects)):
+        raise ValueError(f"write_locations: positions {positions.shape} do not match "
+                         f"{frames.size} frames x {len(objects)} objects")
+    total = 0
+    for m, obj in enumerate(objects):
+        name = action_names[m] if action_names is not None else None
+        specs = []
+        for axis in range(positions.shape[2]):
+            values = positions[:, m, axis]
+            valid = ~np.isnan(values)
+            specs.append(FCurveSpec(data_path, axis, frames[valid], values[valid], group,
+                                    gap_interpolation(valid, interpolation)))
+            total += int(valid.sum())
+        write_fcurves(obj, specs, action_name=name, action=action)
+        if progress is not None:
+            progress(m)
+    return total
+
+
+def read_locations(objects: Sequence, frames, *, data_path: str = "location", size: int = 3,
+                   mode: str = "keys", tolerance: float = 1e-3) -> np.ndarray:
+    """(F, M, size) values of ``objects[m].<data_path>`` at ``frames``, read in bulk.
+
+    ``mode='keys'``: the values of keys sitting on each frame, NaN where a channel has no key there (gaps come
+    back as NaN; a marker is missing on a frame if any of its channels is). ``mode='sample'``: the curves
+    interpolated at ``frames`` (:func:`sample_fcurve`), NaN only where a channel has no curve or no key.
+    An object without an F-curve for a channel reads as NaN there (not as its static value).
+    """
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    out = np.full((frames.size, len(objects), size), np.nan)
+    for m, obj in enumerate(objects):
+        fcurves = fcurve_collection(obj)
+        if fcurves is None:
+            continue
+        for axis in range(size):
+            fcurve = fcurves.find(data_path, index=axis)
+            if fcurve is None:
+                continue
+            if mode == "keys":
+                out[:, m, axis] = keys_on_frames(fcurve, frames, tolerance)
+            elif mode == "sample":
+                out[:, m, axis] = sample_fcurve(fcurve, frames)
+            else:
+                raise ValueError(f"read_locations: mode must be 'keys' or 'sample', got {mode!r}")
+    if mode == "keys":
+        out[np.isnan(out).any(axis=2)] = np.nan
+    return out
+
+
+def key_frame_span(objects: Sequence, data_path: str = "location") -> tuple[float, float] | None:
+    """(first, last) key frame over the ``data_path`` F-curves of ``objects`` (None if there are no keys)."""
+    lo, hi = np.inf, -np.inf
+    for obj in objects:
+        fcurves = fcurve_collection(obj)
+        if fcurves is None:
+            continue
+        for fcurve in fcurves:
+            if fcurve.data_path == data_path and len(fcurve.keyframe_points):
+                start, end = fcurve.range()
+                lo, hi = min(lo, start), max(hi, end)
+    return None if lo > hi else (float(lo), float(hi))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Clean-up
+
+def remove_ids(ids: Iterable) -> None:
+    """Remove the given data-blocks (objects, collections, actions, ...) that still exist, e.g. to undo a
+    half-made import. Missing or already-removed IDs are skipped."""
+    for id_data in list(ids)[::-1]:
+        try:
+            collection = getattr(bpy.data, _BPY_DATA[type(id_data).__name__])
+        except (KeyError, ReferenceError):
+            continue
+        try:
+            collection.remove(id_data)
+        except (ReferenceError, RuntimeError):
+            pass
+
+
+_BPY_DATA = {"Object": "objects", "Collection": "collections", "Action": "actions", "Mesh": "meshes",
+             "Text": "texts"}
