@@ -1,0 +1,90 @@
+"""Head stabilisation: known rigid motions are removed exactly, gaps are reported, motion re-applies."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from core.regions import guess_reference_markers
+from core.stabilize import apply_rigid_motion, remove_rigid_motion
+from core.synth import demo_take
+
+
+def _moving_take(seed=0, n_frames=120):
+    take = demo_take(seconds=2.0, rate=60.0, seed=seed)
+    rigid_face = np.repeat(take.positions[:1], n_frames, axis=0)
+    rotations = Rotation.random(n_frames, random_state=seed).as_matrix()
+    rotations[0] = np.eye(3)
+    translations = np.random.default_rng(seed).normal(0, 0.05, (n_frames, 3))
+    translations[0] = 0
+    return take, rigid_face, apply_rigid_motion(rigid_face, rotations, translations), rotations, translations
+
+
+def test_known_rigid_motion_is_removed_to_1e9():
+    take, rigid_face, world, rotations, translations = _moving_take()
+    reference = [take.labels.index(label) for label in take.reference_labels]
+    result = remove_rigid_motion(world, reference, reference_frame=0)
+    assert np.abs(result.positions - rigid_face).max() < 1e-9
+    assert np.abs(result.rotations - rotations).max() < 1e-9
+    assert np.abs(result.translations - translations).max() < 1e-9
+    assert result.invalid_frames.size == 0
+    assert np.abs(apply_rigid_motion(result.positions, result.rotations, result.translations) - world).max() < 1e-12
+
+
+def test_boolean_mask_and_reference_frame():
+    take, _, world, _, _ = _moving_take(seed=2)
+    mask = np.isin(take.labels, take.reference_labels)
+    by_mask = remove_rigid_motion(world, mask, reference_frame=7)
+    by_index = remove_rigid_motion(world, np.flatnonzero(mask), reference_frame=7)
+    assert np.array_equal(by_mask.positions, by_index.positions)
+    assert np.allclose(by_mask.positions[:, mask], world[7, mask], atol=1e-9)
+
+
+def test_gaps_are_reported_not_silently_wrong():
+    take, rigid_face, world, _, _ = _moving_take(seed=1)
+    reference = [take.labels.index(label) for label in take.reference_labels]
+    world = world.copy()
+    world[10, reference[:2]] = np.nan        # 2 of 4 reference markers left: invalid
+    world[20, reference[0]] = np.nan         # 3 left: still a valid fit
+    result = remove_rigid_motion(world, reference)
+    assert result.invalid_frames.tolist() == [10]
+    assert np.isnan(result.positions[10]).all() and np.isnan(result.rotations[10]).all()
+    valid = np.setdiff1d(np.arange(len(world)), [10, 20])
+    assert np.abs(result.positions[valid] - rigid_face[valid]).max() < 1e-9
+    assert np.abs(np.delete(result.positions[20], reference[0], axis=0)
+                  - np.delete(rigid_face[20], reference[0], axis=0)).max() < 1e-9
+
+
+def test_collinear_references_are_invalid():
+    positions = np.zeros((3, 4, 3))
+    positions[:, :, 0] = np.arange(4)        # all on the x axis: rotation about it is undetermined
+    positions[:, 3] = [0, 1, 0]
+    positions[1, 3] = np.nan
+    result = remove_rigid_motion(positions, [0, 1, 2, 3])
+    assert result.invalid_frames.tolist() == [1]
+
+
+@pytest.mark.parametrize("reference, message", [
+    ([0, 1], "at least 3 reference markers"),
+    ([0, 1, 99], "out of range"),
+    (np.ones(3, bool), "reference mask has shape"),
+])
+def test_bad_references(reference, message):
+    with pytest.raises(ValueError, match=message):
+        remove_rigid_motion(np.zeros((2, 5, 3)), reference)
+
+
+def test_reference_frame_needs_three_markers():
+    positions = np.random.default_rng(0).normal(size=(4, 5, 3))
+    positions[0, :3] = np.nan
+    with pytest.raises(ValueError, match="reference frame 0 has fewer than 3 valid reference markers"):
+        remove_rigid_motion(positions, [0, 1, 2, 3])
+
+
+def test_guess_reference_markers_on_known_layouts():
+    assert guess_reference_markers(demo_take(seconds=0.1).labels)[:4] == ["Forehead01", "Forehead02",
+                                                                          "Forehead03", "Forehead04"]
+    assert set(guess_reference_markers(demo_take(seconds=0.1).labels)) >= {"NoseBridge", "NoseTip",
+                                                                         "LTemple", "RTemple"}
+    animface = ["ForeHead_M", "Leye_Up", "Eyebrow_Center", "NoseTop", "NoseHead", "NoseHead_L", "Chin"]
+    assert guess_reference_markers(animface) == ["ForeHead_M", "Eyebrow_Center", "NoseTop", "NoseHead",
+                                                 "NoseHead_L"]
