@@ -68,6 +68,7 @@ import io
 import math
 import os
 import warnings
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -195,8 +196,8 @@ def _check_writable(take: Take, path) -> None:
 
 def _check_consecutive_frames(frame_numbers: np.ndarray) -> int:
     """First frame number of rows that must count up by one (a take has no holes in time)."""
-    if not np.all(frame_numbers == np.round(frame_numbers)):
-        raise MocapFormatError("frame numbers must be integers")
+    if not np.all(frame_numbers == np.round(frame_numbers)) or np.abs(frame_numbers).max() > 2**53:
+        raise MocapFormatError("frame numbers must be whole numbers")
     steps = np.diff(frame_numbers)
     if np.any(steps != 1):
         row = int(np.flatnonzero(steps != 1)[0]) + 1
@@ -227,9 +228,9 @@ def _format_rows(frame_numbers: np.ndarray, times: np.ndarray, values_in_units: 
     return "".join(lines).replace("nan", "")
 
 
-def _text_lines(path) -> list[str]:
+def _text(path) -> str:
     # utf-8-sig: spreadsheet tools often prefix a byte-order mark.
-    return Path(path).read_bytes().decode("utf-8-sig").splitlines()
+    return Path(path).read_bytes().decode("utf-8-sig")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -382,7 +383,10 @@ def write_c3d(take: Take, path, units: str = "mm") -> None:
     writer.add_frames([(frame_points, no_analog) for frame_points in points])
 
     buffer = io.BytesIO()
-    writer.write(buffer)
+    with warnings.catch_warnings():
+        # The c3d package notes that the file has no analog channels, which is what we mean to write.
+        warnings.filterwarnings("ignore", message="No analog data found in file")
+        writer.write(buffer)
     # Written in one go so that a failure above never leaves a half-written file behind.
     Path(path).write_bytes(buffer.getvalue())
 
@@ -408,7 +412,8 @@ TRC_HEADER_KEYS = ("DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units",
 def read_trc(path) -> Take:
     """Read a TRC (PathFileType 4) file into metres."""
     with _as_format_error(path, "TRC"):
-        lines = _text_lines(path)
+        # Only \n and \r end lines here; str.splitlines() would also split at \x1c, \u2028, ...
+        lines = _text(path).replace("\r\n", "\n").replace("\r", "\n").split("\n")
         if len(lines) < 5 or not lines[0].startswith("PathFileType"):
             raise MocapFormatError("not a TRC file: it must start with a 'PathFileType' line "
                                    "followed by header keys, values, marker names and X1/Y1/Z1 rows")
@@ -438,13 +443,14 @@ def read_trc(path) -> Take:
             raise MocapFormatError(f"TRC line 5 must name X/Y/Z for {declared_markers} markers, "
                                    f"found {len(coordinate_names)} names")
 
-        data_rows = [(number, line) for number, line in enumerate(lines[5:], start=6) if line.strip()]
+        data_rows = [(number, line.split("\t")) for number, line in enumerate(lines[5:], start=6)
+                     if line.strip()]
         if len(data_rows) != declared_frames:
             raise MocapFormatError(f"TRC header says NumFrames {declared_frames} "
                                    f"but the file has {len(data_rows)} data rows")
         if declared_frames == 0:
             raise MocapFormatError("TRC file has no frames")
-        frame_numbers, values = _parse_text_rows(data_rows, 3 * declared_markers, "\t")
+        frame_numbers, _, values = _parse_text_rows(data_rows, 3 * declared_markers)
         positions = values.reshape(declared_frames, declared_markers, 3) * metres_per_unit
         return Take(labels=labels, positions=_mark_whole_markers_missing(positions), rate=rate,
                     first_frame=_check_consecutive_frames(frame_numbers), source_units=units,
@@ -510,28 +516,24 @@ CSV_AXES = ("_X", "_Y", "_Z")
 def read_csv(path) -> Take:
     """Read an OrthoFace CSV (``frame,time,<label>_X,<label>_Y,<label>_Z,...`` in metres)."""
     with _as_format_error(path, "CSV"):
-        lines = _text_lines(path)
-        comment_count = 0
+        reader = csv.reader(io.StringIO(_text(path), newline=""))
+        numbered_rows = [(reader.line_num, row) for row in reader if any(field.strip() for field in row)]
         declared_rate = None
-        for line in lines:
-            if not line.startswith("#"):
-                break
-            comment_count += 1
-            key, _, value = line[1:].partition("=")
+        while numbered_rows and numbered_rows[0][1][0].startswith("#"):
+            comment = ",".join(numbered_rows.pop(0)[1])[1:]
+            key, _, value = comment.partition("=")
             if key.strip().lower() == "rate":
                 declared_rate = _check_rate(_parse_number(value, "'# rate=' comment"), "'# rate=' comment")
-        rows = list(csv.reader(lines[comment_count:]))
-        if not rows:
+        if not numbered_rows:
             raise MocapFormatError("CSV file has no header row")
-        labels = _csv_labels(rows[0])
+        labels = _csv_labels(numbered_rows[0][1])
         _check_labels(labels)
-        data_rows = [(number, row) for number, row in enumerate(rows[1:], start=comment_count + 2)
-                     if any(field.strip() for field in row)]
+        data_rows = numbered_rows[1:]
         if not data_rows:
             raise MocapFormatError("CSV file has no frames")
-        frame_numbers, values = _parse_text_rows(data_rows, 3 * len(labels), ",")
+        frame_numbers, times, values = _parse_text_rows(data_rows, 3 * len(labels))
         first_frame = _check_consecutive_frames(frame_numbers)
-        rate = declared_rate if declared_rate is not None else _rate_from_times(data_rows, frame_numbers)
+        rate = declared_rate if declared_rate is not None else _rate_from_times(frame_numbers, times)
         positions = values.reshape(len(data_rows), len(labels), 3)
         return Take(labels=labels, positions=_mark_whole_markers_missing(positions), rate=rate,
                     first_frame=first_frame, source_units="m", source_path=str(path))
@@ -556,10 +558,9 @@ def _csv_labels(header: list[str]) -> list[str]:
     return labels
 
 
-def _rate_from_times(data_rows, frame_numbers: np.ndarray) -> float:
-    if len(data_rows) < 2:
+def _rate_from_times(frame_numbers: np.ndarray, times: np.ndarray) -> float:
+    if len(times) < 2:
         raise MocapFormatError("CSV has one frame and no '# rate=<Hz>' comment: the rate is unknown")
-    times = np.array([float(row[1]) for _, row in data_rows])
     if not np.all(np.diff(times) > 0):
         raise MocapFormatError("CSV time column must increase strictly to infer the rate "
                                "(or give it in a '# rate=<Hz>' comment)")
@@ -585,8 +586,8 @@ def write_csv(take: Take, path) -> None:
 
 @dataclass(frozen=True)
 class _Format:
-    read: object
-    write: object
+    read: Callable[..., Take]
+    write: Callable[..., None]
 
 
 FORMATS = {
