@@ -242,6 +242,8 @@ class OrthoBlendshapeModel:
         counts = [self.components[r] for r in self.region_names]
         starts = np.cumsum([0] + counts)
         self.region_components = {r: np.arange(starts[i], starts[i + 1]) for i, r in enumerate(self.region_names)}
+        self.region_starts = starts[:-1]
+        self.region_bits = 1 << np.arange(len(self.region_names), dtype=np.int64)   # edited-set codes
         marker_starts = np.cumsum([0] + [len(self.regions[r]) for r in self.region_names])
         self.region_columns = {r: np.arange(3 * marker_starts[i], 3 * marker_starts[i + 1])
                                for i, r in enumerate(self.region_names)}
@@ -284,12 +286,23 @@ class OrthoBlendshapeModel:
         self._require_fitted()
         labels = self.fit_labels if labels is None else _check_labels(labels, "project labels")
         positions, single = _as_frames(positions, len(labels), "project positions")
-        indices = self.marker_indices(labels)
+        projector, offset = self._projector(tuple(labels))
+        flat = positions.reshape(positions.shape[0], -1)
         weights = np.empty((positions.shape[0], self.n_components))
-        for start in range(0, positions.shape[0], CHUNK_FRAMES):
-            block = positions[start:start + CHUNK_FRAMES][:, indices].reshape(-1, self.basis.shape[1])
-            weights[start:start + CHUNK_FRAMES] = (block - self.mean) @ self.basis.T
+        for start in range(0, len(flat), CHUNK_FRAMES):
+            weights[start:start + CHUNK_FRAMES] = flat[start:start + CHUNK_FRAMES] @ projector - offset
         return weights[0] if single else weights
+
+    def _projector(self, labels: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """(3·M, K) matrix reading the model's markers straight out of a frame laid out as ``labels``, and the
+        mean's weights to subtract: one product per block, no gathering copy of the markers."""
+        cached = self._operator_cache.get(("projector", labels))
+        if cached is None:
+            columns = _marker_columns(self.marker_indices(labels))
+            projector = np.zeros((3 * len(labels), self.n_components))
+            projector[columns] = self.basis.T
+            cached = self._operator_cache[("projector", labels)] = (projector, self.basis @ self.mean)
+        return cached
 
     def _check_weights(self, weights, what: str) -> tuple[np.ndarray, bool]:
         self._require_fitted()

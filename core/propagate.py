@@ -100,22 +100,19 @@ def _conditional_operator(model, edited: tuple, locked: tuple) -> np.ndarray:
     return operator
 
 
-def operator(model, edited: tuple, locked: tuple, method: str) -> np.ndarray:
-    """(edited components × K) matrix mapping an edit of the edited regions' weights to the change of all
-    weights; cached per pattern on the model."""
+def operator(model, edited: tuple, locked: tuple, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """The edited regions' weight columns, and the (edited components × K) matrix mapping their edit to the
+    change of all weights; built once per (edited, locked, method) pattern and cached on the model."""
     key = (edited, locked, method)
     cached = model._operator_cache.get(key)
     if cached is None:
         if method == "conditional":
-            cached = _conditional_operator(model, edited, locked)
+            matrix = _conditional_operator(model, edited, locked)
         else:
-            cached = _traversal_operator(model, edited, locked, pinned=method == "pinned")
-        model._operator_cache[key] = cached
+            matrix = _traversal_operator(model, edited, locked, pinned=method == "pinned")
+        columns = np.concatenate([model.region_components[r] for r in edited])
+        cached = model._operator_cache[key] = (columns, matrix)
     return cached
-
-
-def _region_starts(model) -> np.ndarray:
-    return np.array([model.region_components[r][0] for r in model.region_names])
 
 
 def propagate(model, weights, edited, locked=(), method: str = DEFAULT_METHOD) -> np.ndarray:
@@ -130,29 +127,31 @@ def propagate(model, weights, edited, locked=(), method: str = DEFAULT_METHOD) -
     after, _ = model._check_weights(edited, "edited weights")
     if before.shape != after.shape:
         raise ValueError(f"weights {before.shape} and edited weights {after.shape} differ in shape")
-    if isinstance(locked, str):
-        locked = (locked,)
-    unknown = [r for r in locked if r not in model.regions]
+    locked = {locked} if isinstance(locked, str) else set(locked)
+    unknown = locked - set(model.region_names)
     if unknown:
-        raise ValueError(f"unknown locked regions {unknown}; the model's regions are {model.region_names}")
-    locked = tuple(r for r in model.region_names if r in set(locked))
+        raise ValueError(f"unknown locked regions {sorted(unknown)}; the model's regions are {model.region_names}")
+    locked = tuple(r for r in model.region_names if r in locked)
 
-    changed = ~((before == after) | (np.isnan(before) & np.isnan(after)))
-    region_changed = np.logical_or.reduceat(changed, _region_starts(model), axis=1)      # (F, R)
+    changed = (before != after) & ~(np.isnan(before) & np.isnan(after))
+    region_changed = np.logical_or.reduceat(changed, model.region_starts, axis=1)      # (F, R)
     for region in locked:
         if region_changed[:, model.region_names.index(region)].any():
             raise ValueError(f"region {region!r} is both edited and locked: unlock it or undo its edit")
 
     result = before.copy()
-    codes = region_changed @ (1 << np.arange(len(model.region_names), dtype=np.int64))
-    for code in np.unique(codes[codes != 0]):
-        frames = np.flatnonzero(codes == code)
+    codes = region_changed @ model.region_bits
+    for code in (codes if single else np.unique(codes)):
+        if not code:
+            continue
         edited_regions = tuple(r for i, r in enumerate(model.region_names) if code >> i & 1)
-        columns = np.concatenate([model.region_components[r] for r in edited_regions])
-        matrix = operator(model, edited_regions, locked, method)
-        result[frames] = before[frames] + (after[frames][:, columns] - before[frames][:, columns]) @ matrix
+        columns, matrix = operator(model, edited_regions, locked, method)
+        rows = slice(None) if single else np.flatnonzero(codes == code)
+        cells = (rows, columns) if single else (rows[:, None], columns)
+        edit = after[cells] - before[cells]
+        result[rows] = before[rows] + edit @ matrix
         if method != "hierarchical":
-            result[np.ix_(frames, columns)] = after[np.ix_(frames, columns)]
+            result[cells] = after[cells]
     for region in locked:
         columns = model.region_components[region]
         result[:, columns] = before[:, columns]

@@ -1,0 +1,204 @@
+"""Core benchmarks: fit at the paper's scale, projection, propagation latency, and quality on real takes."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from bench.common import SHARED_DATA, Row, best_time, peak_memory_mb, print_table
+
+import core
+from core.model import OrthoBlendshapeModel
+from core.propagate import METHODS
+
+ANIMFACE = ("JawMoCap.c3d", "CheeksMoCap.c3d", "EyebrowsMoCap.c3d")
+ANIMFACE_REFERENCE = ["Eyebrow_Center", "NoseTop", "NoseHead", "NoseHead_L", "NoseHead_R"]
+PAPER_FRAMES = 972_000          # 135 minutes at 120 Hz
+
+
+def _demo_stable():
+    take = core.synth.demo_take()
+    reference = [take.labels.index(label) for label in take.reference_labels]
+    return take, core.stabilize.remove_rigid_motion(take.positions, reference).positions
+
+
+def bench_fit() -> list[Row]:
+    take, stable = _demo_stable()
+    tiles = -(-PAPER_FRAMES // len(stable))
+    big = np.tile(stable.astype(np.float32), (tiles, 1, 1))[:PAPER_FRAMES]
+    big += np.random.default_rng(0).normal(0, 1e-4, big.shape).astype(np.float32)  # no two tiles alike
+    input_mb = big.nbytes / 1e6
+
+    start = time.perf_counter()
+    ours_mb, _ = peak_memory_mb(lambda: OrthoBlendshapeModel.fit(big, take.labels, take.regions))
+    ours_s = time.perf_counter() - start
+
+    def plain_numpy():
+        flat = big.reshape(len(big), -1)
+        return np.linalg.eigh(np.cov(flat, rowvar=False))
+
+    start = time.perf_counter()
+    base_mb, _ = peak_memory_mb(plain_numpy)
+    base_s = time.perf_counter() - start
+    note = f"{PAPER_FRAMES:,} frames x 90 markers, float32 input {input_mb:.0f} MB"
+    return [Row("fit: wall time (target <= 10 s)", ours_s, base_s, "s",
+                note=f"{note}; baseline: np.cov + eigh of the whole face"),
+            Row("fit: peak memory above input (target <= 1000 MB)", ours_mb, base_mb, "MB",
+                note="tracemalloc peak of numpy allocations")]
+
+
+def bench_speed() -> list[Row]:
+    take, stable = _demo_stable()
+    model = OrthoBlendshapeModel.fit(stable, take.labels, take.regions)
+    frames = np.tile(stable, (5, 1, 1))[:10_000]
+    project_s = best_time(lambda: model.project(frames, labels=take.labels), repeat=5)
+    plain_s = best_time(lambda: (frames.reshape(len(frames), -1)[:, :258] - model.mean) @ model.basis.T, repeat=5)
+    rows = [Row("project 10,000 frames", project_s, plain_s, "s",
+                note=f"{10_000 / project_s:,.0f} frames/s; baseline: one bare matmul, no label lookup")]
+    weights = model.project(frames, labels=take.labels)
+    rng = np.random.default_rng(0)
+    jaw = model.region_components["jaw"]
+    edited = weights.copy()
+    edited[:, jaw] += rng.normal(0, 1, (len(weights), jaw.size)) * model.standard_deviations[jaw]
+    for method in METHODS:
+        model._operator_cache.clear()
+        start = time.perf_counter()
+        model.propagate(weights[0], edited[0], locked=["forehead"], method=method)
+        cold = time.perf_counter() - start
+        one = best_time(lambda: model.propagate(weights[0], edited[0], locked=["forehead"], method=method),
+                        repeat=7, number=200)
+        batch = best_time(lambda: model.propagate(weights, edited, locked=["forehead"], method=method), repeat=5)
+        rows.append(Row(f"propagate {method}: 1 frame (target <= 0.2 ms)", one, None, "s",
+                        note=f"first call for a new edit pattern (builds its operator): {cold * 1e3:.2f} ms"))
+        rows.append(Row(f"propagate {method}: 10,000 frames (target <= 20 ms)", batch, None, "s"))
+    return rows
+
+
+def _animface():
+    paths = [SHARED_DATA / "animface" / name for name in ANIMFACE]
+    if not all(path.exists() for path in paths):
+        return None
+    return [core.mocap.read(path) for path in paths]
+
+
+def quality_on_real_takes(takes, regions, stabilise: bool):
+    """Train on the first 70% of each take, test on the rest; returns a dict of figures (metres)."""
+    labels = takes[0].labels
+    positions = []
+    for take in takes:
+        data = take.positions
+        if stabilise:
+            reference = [labels.index(label) for label in ANIMFACE_REFERENCE]
+            data = core.stabilize.remove_rigid_motion(data, reference).positions
+        positions.append(data)
+    split = [int(0.7 * len(p)) for p in positions]
+    train = np.concatenate([p[:n] for p, n in zip(positions, split)])
+    tests = [p[n:] for p, n in zip(positions, split)]
+    model = OrthoBlendshapeModel.fit(train, labels, regions)
+    index = model.marker_indices(labels)
+    figures = {"variance": dict(model.variance_retained)}
+
+    # Held-out reconstruction: 30 region weights vs a 30-component whole-face PCA.
+    flat_train = train[:, index].reshape(len(train), -1)
+    mean = flat_train.mean(axis=0)
+    _, _, vt = np.linalg.svd(flat_train - mean, full_matrices=False)
+    whole = vt[:model.n_components]
+    region_err, whole_err = [], []
+    for test in tests:
+        x = test[:, index]
+        region_err.append(np.sum((model.reconstruct(model.project(x, model.model_labels)) - x) ** 2, axis=-1))
+        flat = x.reshape(len(x), -1) - mean
+        whole_err.append(np.sum(((flat @ whole.T @ whole) - flat).reshape(x.shape) ** 2, axis=-1))
+    figures["rmse_region_model"] = np.sqrt(np.mean(np.concatenate(region_err)))
+    figures["rmse_whole_face_pca"] = np.sqrt(np.mean(np.concatenate(whole_err)))
+
+    for lag_s in (0.5, 2.0):
+        lag = int(round(lag_s * takes[0].rate))
+        errors = {name: [] for name in ("none",) + METHODS}
+        fidelity = {name: [] for name in METHODS}
+        drift = {name: 0.0 for name in METHODS}
+        for test in tests:
+            x = test[:, index]
+            weights = model.project(x, model.model_labels)
+            start, target = np.arange(len(x) - lag), np.arange(lag, len(x))
+            for region in model.region_names:
+                rows = model.region_components[region]
+                others = np.setdiff1d(np.arange(len(model.model_labels)), model.region_columns[region][::3] // 3)
+                edited = weights[start].copy()
+                edited[:, rows] = weights[target][:, rows]
+                requested = edited[:, rows] - weights[start][:, rows]
+                errors["none"].append(np.sum((x[start] - x[target])[:, others] ** 2, axis=-1).ravel())
+                locked = ["jaw"] if region != "jaw" else ["forehead"]
+                locked_markers = model.region_columns[locked[0]][::3] // 3
+                for method in METHODS:
+                    result = model.propagate(weights[start], edited, method=method)
+                    moved = model.apply_edit(x[start], weights[start], result, labels=model.model_labels)
+                    errors[method].append(np.sum((moved - x[target])[:, others] ** 2, axis=-1).ravel())
+                    achieved = result[:, rows] - weights[start][:, rows]
+                    fidelity[method].append(np.sum(achieved * requested) / np.sum(requested ** 2))
+                    held = model.propagate(weights[start], edited, locked=locked, method=method)
+                    held_moved = model.apply_edit(x[start], weights[start], held, labels=model.model_labels)
+                    drift[method] = max(drift[method],
+                                        float(np.abs(held_moved[:, locked_markers] - x[start][:, locked_markers]).max()))
+        figures[lag_s] = {
+            "rmse": {name: float(np.sqrt(np.mean(np.concatenate(v)))) for name, v in errors.items()},
+            "fidelity": {name: float(np.mean(v)) for name, v in fidelity.items()},
+            "drift": drift,
+        }
+    return figures
+
+
+def bench_quality() -> list[Row]:
+    takes = _animface()
+    if takes is None:
+        print("\n(quality benchmark skipped: ../shared/data/animface not found)")
+        return []
+    from core.regions import REGION_NAMES  # noqa: F401
+    regions = _ANIMFACE_REGIONS
+    rows = []
+    for stabilise in (False, True):
+        label = "stabilised" if stabilise else "raw"
+        figures = quality_on_real_takes(takes, regions, stabilise)
+        if not stabilise:
+            variance = figures["variance"]
+            rows.append(Row("variance retained, 3 components per region (min / mean)",
+                            min(variance[r] for r in regions), None, "",
+                            note=", ".join(f"{r} {variance[r]:.3f}" for r in regions)))
+        rows.append(Row(f"held-out RMSE, 30 region weights vs 30-component whole-face PCA ({label})",
+                        figures["rmse_region_model"] * 1e3, figures["rmse_whole_face_pca"] * 1e3, "mm"))
+        for lag_s in (0.5, 2.0):
+            result = figures[lag_s]
+            none = result["rmse"]["none"]
+            rows.append(Row(f"propagation RMSE, lag {lag_s} s, no propagation ({label})", none * 1e3, None, "mm"))
+            for method in METHODS:
+                rmse = result["rmse"][method]
+                rows.append(Row(f"propagation RMSE, lag {lag_s} s, {method} ({label})", rmse * 1e3, none * 1e3,
+                                "mm", note=f"{100 * (rmse / none - 1):+.1f}% vs none; edit fidelity "
+                                           f"{result['fidelity'][method]:.3f}; locked drift "
+                                           f"{result['drift'][method] * 1e3:.1e} mm"))
+    return rows
+
+
+_ANIMFACE_REGIONS = {
+    "forehead": ["ForeHead_M", "ForeHead_L", "ForeHead_R"],
+    "left_eyebrow": ["Leyebrow_M", "Leyebrow_Inside", "Leyebrow_Outside"],
+    "right_eyebrow": ["Reyebrow_M", "Reyebrow_Inside", "Reyebrow_Outside"],
+    "left_eye": ["Leye_Up", "Leye_Down", "Leye_Inside", "Leye_Outside"],
+    "right_eye": ["Reye_Up", "Reye_Down", "Reye_Inside", "Reye_Outside"],
+    "left_cheek": ["Lcheek_Up", "Lcheek_Down", "Lcheek_Outside"],
+    "right_cheek": ["Rcheek_up", "Rcheek_Down", "Rcheek_Outside"],
+    "upper_lip": ["Mouth_Up", "Mouth_UpL1", "Mouth_UpR1", "Mouth_Lend", "Mouth_Rend"],
+    "lower_lip": ["Mouth_Down", "Mouth_DownL", "Mouth_DownR"],
+    "jaw": ["Chin", "Chin_R1", "Chin_R2", "Chin_L1", "Chin_L2"],
+}
+
+
+def main():
+    print_table("Core: fit at the paper's scale", bench_fit())
+    print_table("Core: projection and propagation speed", bench_speed())
+    print_table("Core: quality on the AnimFace takes (train on first 70%, test on the rest)", bench_quality())
+
+
+if __name__ == "__main__":
+    main()
