@@ -457,11 +457,12 @@ def _chunked_mean_covariance(positions: np.ndarray, marker_indices: np.ndarray, 
     for start in range(0, n_frames, CHUNK_FRAMES):
         block = positions[start:start + CHUNK_FRAMES]
         block = block if whole else block[:, marker_indices]
-        block = block.reshape(-1, n_dims).astype(np.float64) - shift
-        if np.isnan(block).any():
+        block = np.subtract(block.reshape(-1, n_dims), shift, dtype=np.float64)   # one float64 pass
+        block_sum = block.sum(axis=0)
+        if np.isnan(block_sum).any():       # NaN anywhere poisons its column's sum: a cheap gap check
             _raise_nan(block.reshape(-1, marker_indices.size, 3), np.arange(marker_indices.size), model_labels,
                        start)
-        total += block.sum(axis=0)
+        total += block_sum
         products += block.T @ block
     centred_mean = total / n_frames
     covariance = (products - n_frames * np.outer(centred_mean, centred_mean)) / max(n_frames - 1, 1)
