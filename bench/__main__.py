@@ -11,7 +11,7 @@ from bench import common  # noqa: F401
 
 def main(argv):
     wanted = set(argv)
-    names = sorted(m.name for m in pkgutil.iter_modules([str(Path(__file__).parent))
+    names = sorted(m.name for m in pkgutil.iter_modules([str(Path(__file__).parent)])
                    if m.name.startswith("bench_"))
     for name in names:
         if wanted and name not in wanted and name.removeprefix("bench_") not in wanted:
