@@ -22,6 +22,19 @@ import addon_utils  # noqa: E402
 import pytest  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load_root_conftest():
+    """tests/conftest.py, whose module name ``conftest`` this file shadows for the tests in this folder."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("orthoface_tests_conftest", REPO_ROOT / "tests" / "conftest.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+#: ``animface_path(name)``: a shared AnimFace take, or skip (the one of tests/conftest.py).
+animface_path = _load_root_conftest().animface_path
 REPO_NAME = "orthoface_dev"
 ADDON_MODULE = f"bl_ext.{REPO_NAME}.orthoface"
 
@@ -101,3 +114,55 @@ def scene_state() -> dict:
         "range": (scene.frame_start, scene.frame_end),
         "scene_children": sorted(c.name for c in scene.collection.children),
     }
+
+
+class OpResult:
+    """What an operator call returned and reported: ``result`` ({'FINISHED'} / {'CANCELLED'}) and ``reports``,
+    a list of (type, message) with type in INFO / WARNING / ERROR."""
+
+    def __init__(self, result, reports):
+        self.result = result
+        self.reports = reports
+
+    def messages(self, kind):
+        return [message for report_type, message in self.reports if report_type == kind]
+
+    @property
+    def finished(self):
+        return self.result == {'FINISHED'}
+
+    def __repr__(self):
+        return f"OpResult({self.result}, {self.reports})"
+
+
+_PREFIXES = {"Info: ": "INFO", "Warning: ": "WARNING", "Error: ": "ERROR"}
+
+
+@pytest.fixture
+def run_op(capfd):
+    """``run_op(bpy.ops.x.y, **props) -> OpResult``. Headless Blender prints an operator's reports
+    ("Info: ...", "Warning: ...") and raises RuntimeError("Error: ...") when it reports an ERROR; this
+    collects both, so tests can assert on the report types without mocking anything."""
+
+    def run(op, **props):
+        sys.stdout.flush()
+        capfd.readouterr()
+        error = None
+        try:
+            result = op(**props)
+        except RuntimeError as exc:
+            result, error = {'CANCELLED'}, str(exc)
+        sys.stdout.flush()
+        captured = capfd.readouterr()
+        reports = []
+        for line in (captured.out + captured.err).splitlines():
+            for prefix, kind in _PREFIXES.items():
+                if line.startswith(prefix):
+                    reports.append((kind, line[len(prefix):]))
+        if error is not None:
+            message = error.split("Error: ", 1)[-1].strip()
+            if ("ERROR", message) not in reports:
+                reports.append(("ERROR", message))
+        return OpResult(result, reports)
+
+    return run

@@ -1,0 +1,146 @@
+"""Enabling and disabling the add-on, twice in a row, leaves Blender exactly as it was."""
+
+import sys
+import types
+
+import bpy
+import pytest
+
+from conftest import ADDON_MODULE, addon_enabled, disable_addon, enable_addon
+
+# The mocap I/O classes (other capabilities add theirs; every class of the add-on is checked for leaks).
+OUR_CLASSES = (
+    "IMPORT_ANIM_OT_facial_mocap",
+    "EXPORT_ANIM_OT_facial_mocap",
+    "ORTHOFACE_OT_stabilize_head",
+    "ORTHOFACE_FH_facial_mocap",
+    "OrthoFaceSceneSettings",
+)
+MENUS = ("TOPBAR_MT_file_import", "TOPBAR_MT_file_export")
+
+
+def _menu_funcs(menu_name):
+    draw = getattr(bpy.types, menu_name).draw
+    return list(getattr(draw, "_draw_funcs", []))
+
+
+def _handlers():
+    return {name: list(getattr(bpy.app.handlers, name)) for name in dir(bpy.app.handlers)
+            if isinstance(getattr(bpy.app.handlers, name), list)}
+
+
+def _our_functions():
+    """Every plain function defined in the add-on's modules (to ask bpy.app.timers about them)."""
+    funcs = []
+    for name, module in list(sys.modules.items()):
+        if module is None or not name.startswith(ADDON_MODULE):
+            continue
+        for value in vars(module).values():
+            if isinstance(value, types.FunctionType) and value.__module__ == name:
+                funcs.append(value)
+    return funcs
+
+
+_BASES = (bpy.types.Operator, bpy.types.PropertyGroup, bpy.types.FileHandler, bpy.types.Panel,
+          bpy.types.Menu, bpy.types.UIList, bpy.types.Header, bpy.types.AddonPreferences)
+
+
+def _registered_classes():
+    """Names of every registered class (of any kind) defined in the add-on's modules."""
+    found = set()
+    for base in _BASES:
+        stack = list(base.__subclasses__())
+        while stack:
+            cls = stack.pop()
+            stack.extend(cls.__subclasses__())
+            if cls.__module__.startswith(ADDON_MODULE) and cls.is_registered:
+                found.add(cls.__name__)
+    return sorted(found)
+
+
+def _state():
+    return {
+        "classes": _registered_classes(),
+        "types": sorted(name for name in OUR_CLASSES if hasattr(bpy.types, name)),
+        "scene_prop": "orthoface" in bpy.types.Scene.bl_rna.properties,
+        "menus": {menu: [f for f in _menu_funcs(menu) if f.__module__.startswith(ADDON_MODULE)] for menu in MENUS},
+        "handlers": _handlers(),
+        "operators": sorted(op for op in ("import_anim.facial_mocap", "export_anim.facial_mocap",
+                                          "orthoface.stabilize_head") if _op_exists(op)),
+    }
+
+
+def _op_exists(idname):
+    module, name = idname.split(".")
+    try:
+        getattr(getattr(bpy.ops, module), name).get_rna_type()
+        return True
+    except (KeyError, AttributeError):
+        return False
+
+
+@pytest.fixture
+def disabled(addon):
+    """Start with the add-on disabled; re-enable it afterwards for the other tests."""
+    if addon_enabled():
+        disable_addon()
+    yield
+    if not addon_enabled():
+        enable_addon()
+
+
+def test_enabled_state(addon, scene):
+    state = _state()
+    assert set(OUR_CLASSES) <= set(state["classes"])
+    assert state["types"] == sorted(OUR_CLASSES[:4])
+    assert state["scene_prop"]
+    assert all(len(funcs) == 1 for funcs in state["menus"].values()), state["menus"]
+    assert len(state["operators"]) == 3
+    assert hasattr(scene, "orthoface") and scene.orthoface.take == ""
+
+
+def test_submodules_register_in_order(addon):
+    assert addon.SUBMODULES[0] == "props"
+    for name in addon.SUBMODULES:
+        module = sys.modules[f"{ADDON_MODULE}.{name}"]
+        assert callable(module.register) and callable(module.unregister)
+
+
+def test_disable_enable_twice_leaves_nothing(disabled):
+    baseline = _state()
+    assert baseline["classes"] == [] and baseline["types"] == [] and not baseline["scene_prop"]
+    assert baseline["operators"] == []
+    assert all(not funcs for funcs in baseline["menus"].values())
+    for _ in range(2):
+        enable_addon()
+        enabled = _state()
+        assert set(OUR_CLASSES) <= set(enabled["classes"])
+        assert all(len(funcs) == 1 for funcs in enabled["menus"].values()), "menu entry added twice"
+        assert enabled["handlers"] == baseline["handlers"], "the add-on adds no app handlers (yet)"
+        funcs = _our_functions()
+        assert funcs, "add-on modules should be loaded"
+        disable_addon()
+        assert _state() == baseline
+        assert not any(bpy.app.timers.is_registered(f) for f in funcs), "timer left registered"
+
+
+def test_register_unregister_directly_twice(addon):
+    """The module's own register()/unregister() pair is re-entrant (what Blender's reload relies on)."""
+    addon.unregister()
+    try:
+        off = _state()
+        assert off["classes"] == [] and not off["scene_prop"]
+        addon.register()
+        addon.unregister()
+        assert _state() == off
+    finally:
+        addon.register()
+    assert set(OUR_CLASSES) <= set(_state()["classes"])
+
+
+def test_scene_property_survives_new_file_and_goes_away(disabled):
+    enable_addon()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.context.scene.orthoface.take = "X"
+    disable_addon()
+    assert not hasattr(bpy.context.scene, "orthoface")
