@@ -238,6 +238,7 @@ def _text(path) -> str:
 
 C3D_BLOCK = 512
 C3D_MAGIC = 0x50
+C3D_PROCESSORS = (c3d.PROCESSOR_INTEL, c3d.PROCESSOR_DEC, c3d.PROCESSOR_MIPS)
 C3D_LABELS_PER_PARAMETER = 255  # dimensions are bytes, so POINT:LABELS holds at most 255 entries
 C3D_MAX_LABEL_BYTES = 125  # 255 labels x 125 bytes keeps a parameter under its 16-bit size field
 C3D_MAX_FIRST_FRAME = 65534  # the header's first-frame field is 16-bit
@@ -248,7 +249,7 @@ def read_c3d(path) -> Take:
     with _as_format_error(path, "C3D"):
         file_size = os.path.getsize(path)
         with open(path, "rb") as handle:
-            _check_c3d_signature(handle.read(C3D_BLOCK), file_size)
+            _check_c3d_signature(handle, file_size)
             handle.seek(0)
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
@@ -265,13 +266,22 @@ def read_c3d(path) -> Take:
                     source_units=units, source_path=str(path), metadata={"warnings": messages})
 
 
-def _check_c3d_signature(header: bytes, file_size: int) -> None:
+def _check_c3d_signature(handle, file_size: int) -> None:
+    """The magic byte, the parameter block's place and the processor type, before the c3d package reads on."""
     if file_size < 2 * C3D_BLOCK:
         raise MocapFormatError(
             f"not a C3D file: {file_size} bytes is shorter than a C3D header and parameter block")
+    header = handle.read(C3D_BLOCK)
     if header[1] != C3D_MAGIC:
         raise MocapFormatError(
             f"not a C3D file: byte 2 is 0x{header[1]:02x}, a C3D header has 0x{C3D_MAGIC:02x}")
+    parameter_start = (header[0] - 1) * C3D_BLOCK
+    if header[0] < 2 or parameter_start + 4 > file_size:
+        raise MocapFormatError(f"C3D header points to parameter block {header[0]}, which is not in the file")
+    handle.seek(parameter_start + 3)
+    processor = handle.read(1)[0]
+    if processor not in C3D_PROCESSORS:
+        raise MocapFormatError(f"unknown C3D processor type {processor} (84 Intel, 85 DEC or 86 MIPS)")
 
 
 @dataclass

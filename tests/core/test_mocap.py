@@ -257,6 +257,19 @@ def test_analog_channels_are_skipped(tmp_path, point_scale):
     np.testing.assert_allclose(take.positions, positions_mm / 1000.0, rtol=1e-15, atol=0)
 
 
+def test_analog_data_counts_towards_the_size_check(tmp_path):
+    analog = np.zeros((10, 2, 8))
+    path = write_with_c3d_package(tmp_path / "analog.c3d", c3d_points(np.ones((10, 3, 3)), np.zeros((10, 3), bool)),
+                                  ["x", "y", "z"], rate=100.0, analog_per_frame=analog)
+    with open(path, "rb") as handle, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data_start = (c3d.Reader(handle).header.data_block - 1) * 512
+    frame_bytes = 4 * (3 * 4 + 2 * 8)
+    path.write_bytes(path.read_bytes()[: data_start + 10 * frame_bytes - 1])
+    # Points alone would fit; with the analog samples the last frame is cut.
+    assert_format_error(path, "truncated or its header is corrupt", f"{10 * frame_bytes} bytes")
+
+
 def test_negative_residuals_are_gaps_even_with_coordinates(tmp_path):
     positions_mm = np.arange(5 * 3 * 3, dtype=float).reshape(5, 3, 3) + 1.0
     points = c3d_points(positions_mm, np.zeros((5, 3), bool))
@@ -274,9 +287,9 @@ def test_more_than_255_markers_use_labels2(tmp_path):
     take.labels = [f"Face_marker_{index:03d}_of_a_dense_grid"[:30] for index in range(300)]
     path = tmp_path / "dense.c3d"
     mocap.write(take, path)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), open(path, "rb") as handle:
         warnings.simplefilter("ignore")
-        reader = c3d.Reader(open(path, "rb"))
+        reader = c3d.Reader(handle)
     assert reader.get("POINT:LABELS").dimensions == [30, 255]
     assert reader.get("POINT:LABELS2").dimensions == [30, 45]
     assert_same_take(mocap.read(path), take)
@@ -344,6 +357,22 @@ def test_short_file_is_not_a_c3d(tmp_path):
     assert_format_error(path, "not a C3D file", "shorter")
 
 
+def test_unknown_processor_type_is_reported(tmp_path):
+    data = small_c3d_bytes(tmp_path)
+    data[512 + 3] = 99  # the processor byte opens the parameter section
+    path = tmp_path / "processor.c3d"
+    path.write_bytes(bytes(data))
+    assert_format_error(path, "unknown C3D processor type 99")
+
+
+def test_parameter_block_outside_the_file_is_reported(tmp_path):
+    data = small_c3d_bytes(tmp_path)
+    data[0] = 200
+    path = tmp_path / "parameters.c3d"
+    path.write_bytes(bytes(data))
+    assert_format_error(path, "parameter block 200")
+
+
 def test_truncated_c3d_is_reported(tmp_path):
     data = animface_path("EyebrowsMoCap.c3d").read_bytes()
     path = tmp_path / "half.c3d"
@@ -353,7 +382,7 @@ def test_truncated_c3d_is_reported(tmp_path):
 
 def test_corrupt_parameter_block_is_reported(tmp_path):
     data = small_c3d_bytes(tmp_path)
-    data[512:1024] = b"\xff" * 512
+    data[516:1024] = b"\xff" * 508  # keep the 4-byte section header, garble the parameters
     path = tmp_path / "corrupt.c3d"
     path.write_bytes(bytes(data))
     assert_format_error(path, "malformed C3D")
