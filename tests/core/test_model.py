@@ -180,7 +180,7 @@ def test_missing_regions_prune_the_hierarchy(demo):
 
 
 def test_real_animface_takes_fit(animface_regions):
-    from conftest import ANIMFACE_TAKES, animface_path
+    from testdata import ANIMFACE_TAKES, animface_path
     takes = [core.mocap.read(animface_path(name)) for name in ANIMFACE_TAKES]
     positions = np.concatenate([t.positions for t in takes])
     model = OrthoBlendshapeModel.fit(positions, takes[0].labels, animface_regions)

@@ -198,7 +198,7 @@ def test_no_edit_changes_nothing(method, seed):
 
 def test_default_method_predicts_best_on_held_out_real_frames(animface_regions):
     """The benchmark's quality protocol, at a 2 s lag: the default must beat the others and no propagation."""
-    from conftest import ANIMFACE_TAKES, animface_path
+    from testdata import ANIMFACE_TAKES, animface_path
     takes = [core.mocap.read(animface_path(name)) for name in ANIMFACE_TAKES]
     split = [int(0.7 * t.n_frames) for t in takes]
     train = np.concatenate([t.positions[:n] for t, n in zip(takes, split)])
