@@ -10,6 +10,8 @@ import importlib
 SUBMODULES = (
     "props",
     "operators.io",
+    "operators.regions",
+    "operators.model",
     "ui.menus",
 )
 

@@ -32,3 +32,104 @@ def register():
 def unregister():
     del bpy.types.Scene.orthoface
     _unregister_classes()
+
+
+# ==========================================================================================================
+# Face model settings (regions, model build, weights panel). Own section: registered by wrapping the
+# register()/unregister() above, so the take settings are untouched.
+#
+# * ``Scene.orthoface_face`` (:class:`OrthoFaceFaceSettings`): the active model object, the build's component
+#   counts and gap policy, and the region list the Regions panel shows (``region_items`` / ``region_index``).
+# * ``Object.orthoface_face`` (:class:`OrthoFaceModelSettings`) on a model object: one lock per region (locked
+#   regions are never changed by propagation) and the propagation method.
+# The region of a marker is NOT a property here: it is the plain custom property ``obj["orthoface_region"]``
+# (see ``operators/regions.py``), so a .blend stays readable without the add-on.
+
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty  # noqa: E402
+
+from .core.propagate import DEFAULT_METHOD as _DEFAULT_METHOD, METHODS as _METHODS  # noqa: E402
+from .core.regions import REGION_NAMES as _REGION_NAMES  # noqa: E402
+
+_METHOD_DESCRIPTIONS = {
+    "hierarchical": "Walk the region hierarchy (Li & Deng, Figure 7): project the edit onto each node's PCA",
+    "pinned": "Like hierarchical, but the edited regions keep exactly what you set",
+    "conditional": "The most likely other weights given the edited ones (Gaussian conditioning, ridge)",
+}
+
+
+def _is_model_object(self, obj) -> bool:
+    return obj is not None and bool(obj.get("orthoface_model_token"))
+
+
+def _region_index_changed(self, context):
+    """Clicking a region in the list selects its markers in the active take."""
+    if 0 <= self.region_index < len(self.region_items):
+        region = self.region_items[self.region_index].name
+        try:
+            from .operators import regions as _regions_ops
+            _regions_ops.select_region_markers(context, region)
+        except Exception:  # noqa: BLE001 -- a list click must never raise in the UI
+            pass
+
+
+class OrthoFaceRegionItem(bpy.types.PropertyGroup):
+    """One row of the Regions list (``name`` is the region)."""
+
+
+class OrthoFaceFaceSettings(bpy.types.PropertyGroup):
+    model: PointerProperty(name="Model", type=bpy.types.Object, poll=_is_model_object,
+                           description="The OrthoFace blendshape model object the Weights and Output panels use")
+    leaf_components: IntProperty(name="Per Region", default=3, min=1, max=30,
+                                 description="Blendshapes (PCA components) kept per region")
+    mid_components: IntProperty(name="Per Half", default=10, min=1, max=100,
+                                description="Components of the upper-face and lower-face node PCAs (propagation)")
+    root_components: IntProperty(name="Whole Face", default=20, min=1, max=200,
+                                 description="Components of the whole-face node PCA (propagation)")
+    skip_gaps: BoolProperty(name="Skip Gap Frames", default=True,
+                            description="Fit on the frames where every modelled marker is present (otherwise "
+                                        "a take with gaps is refused)")
+    region_items: CollectionProperty(type=OrthoFaceRegionItem)
+    region_index: IntProperty(name="Region", default=-1, update=_region_index_changed,
+                              description="Click a region to select its markers")
+
+
+_MODEL_ANNOTATIONS = {
+    f"lock_{region}": BoolProperty(name=f"Lock {region.replace('_', ' ').title()}", default=False,
+                                   description=f"Propagation never changes the {region.replace('_', ' ')} weights")
+    for region in _REGION_NAMES
+}
+_MODEL_ANNOTATIONS["method"] = EnumProperty(
+    name="Propagation", default=_DEFAULT_METHOD,
+    items=[(m, m.title(), _METHOD_DESCRIPTIONS.get(m, m)) for m in _METHODS],
+    description="How an edit of some regions' weights spreads to the other regions")
+
+OrthoFaceModelSettings = type("OrthoFaceModelSettings", (bpy.types.PropertyGroup,),
+                              {"__annotations__": _MODEL_ANNOTATIONS,
+                               "__doc__": "Per model object: region locks and the propagation method."})
+
+
+def locked_regions(obj) -> list[str]:
+    """Regions locked on model object ``obj`` (for core.model.propagate's ``locked``)."""
+    settings = getattr(obj, "orthoface_face", None)
+    if settings is None:
+        return []
+    return [region for region in _REGION_NAMES if getattr(settings, f"lock_{region}", False)]
+
+
+face_classes = (OrthoFaceRegionItem, OrthoFaceFaceSettings, OrthoFaceModelSettings)
+_register_face, _unregister_face = bpy.utils.register_classes_factory(face_classes)
+_register_take_settings, _unregister_take_settings = register, unregister
+
+
+def register():  # noqa: F811 -- wraps the take settings' register above
+    _register_take_settings()
+    _register_face()
+    bpy.types.Scene.orthoface_face = PointerProperty(type=OrthoFaceFaceSettings)
+    bpy.types.Object.orthoface_face = PointerProperty(type=OrthoFaceModelSettings)
+
+
+def unregister():  # noqa: F811
+    del bpy.types.Object.orthoface_face
+    del bpy.types.Scene.orthoface_face
+    _unregister_face()
+    _unregister_take_settings()

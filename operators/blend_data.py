@@ -442,3 +442,141 @@ def remove_ids(ids: Iterable) -> None:
 
 _BPY_DATA = {"Object": "objects", "Collection": "collections", "Action": "actions", "Mesh": "meshes",
              "Text": "texts"}
+
+
+# ==========================================================================================================
+# Face model section (owned by operators/model.py): shape-key F-curves, mesh and shape-key coordinates in bulk,
+# and plain arrays stored in ID properties. Same rules as above: bulk foreach_get/foreach_set only.
+
+def shape_key_data_path(name: str) -> str:
+    """``key_blocks["<name>"].value``: the data path of a shape key's value on its Key datablock."""
+    return f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
+
+
+def write_shape_key_values(key, names: Sequence[str], frames, values, groups: Sequence[str], *,
+                           action_name: str | None = None) -> list:
+    """Key the shape-key values ``values`` (F, K) at ``frames`` (F,) on the Key datablock ``key``, one F-curve per
+    name (channel group ``groups[k]``), in bulk. NaN values get no key. Returns the F-curves."""
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (frames.size, len(names)):
+        raise ValueError(f"write_shape_key_values: values {values.shape} do not match "
+                         f"{frames.size} frames x {len(names)} shape keys")
+    specs = []
+    for k, name in enumerate(names):
+        column = values[:, k]
+        valid = ~np.isnan(column)
+        specs.append(FCurveSpec(shape_key_data_path(name), 0, frames[valid], column[valid], groups[k]))
+    return write_fcurves(key, specs, action_name=action_name)
+
+
+def read_shape_key_values(key, names: Sequence[str], frames) -> np.ndarray:
+    """(F, K) values of the shape keys ``names`` at ``frames``: the F-curves sampled in bulk
+    (:func:`sample_fcurves`); a key without an F-curve (or without keys) holds its current value."""
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    out = sample_fcurves(key, [(shape_key_data_path(name), 0) for name in names], frames)
+    for k, name in enumerate(names):
+        if np.isnan(out[:, k]).all():
+            block = key.key_blocks.get(name)
+            out[:, k] = block.value if block is not None else np.nan
+    return out
+
+
+def set_mesh_geometry(mesh, positions, triangles=None) -> None:
+    """Fill an empty ``mesh`` with vertices ``positions`` (N, 3) and triangle faces ``triangles`` (T, 3), in bulk."""
+    positions = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
+    triangles = np.zeros((0, 3), dtype=np.int32) if triangles is None else \
+        np.asarray(triangles, dtype=np.int32).reshape(-1, 3)
+    mesh.vertices.add(positions.shape[0])
+    mesh.vertices.foreach_set("co", positions.ravel())
+    if triangles.shape[0]:
+        mesh.loops.add(triangles.size)
+        mesh.loops.foreach_set("vertex_index", triangles.ravel())
+        mesh.polygons.add(triangles.shape[0])
+        mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
+        mesh.polygons.foreach_set("loop_total", np.full(triangles.shape[0], 3, dtype=np.int32))
+    mesh.update(calc_edges=True)
+    mesh.validate(verbose=False)
+
+
+def vertex_positions(mesh) -> np.ndarray:
+    """(N, 3) float64 vertex coordinates of ``mesh``, in bulk."""
+    buffer = np.empty(3 * len(mesh.vertices), dtype=np.float32)
+    mesh.vertices.foreach_get("co", buffer)
+    return buffer.reshape(-1, 3).astype(np.float64)
+
+
+def add_shape_keys(obj, names: Sequence[str], coordinates, *, slider_min: float = -5.0,
+                   slider_max: float = 5.0) -> list:
+    """Give ``obj`` (a mesh object without shape keys) a Basis and one shape key per name, the key's vertex
+    coordinates ``coordinates[k]`` (K, N, 3) written in bulk. Returns the new key blocks (Basis excluded)."""
+    coordinates = np.asarray(coordinates, dtype=np.float32)
+    obj.shape_key_add(name="Basis", from_mix=False)
+    blocks = []
+    for k, name in enumerate(names):
+        block = obj.shape_key_add(name=name, from_mix=False)
+        block.data.foreach_set("co", coordinates[k].ravel())
+        block.slider_min, block.slider_max = slider_min, slider_max
+        block.value = 0.0
+        blocks.append(block)
+    obj.data.update()
+    return blocks
+
+
+def shape_key_coordinates(block) -> np.ndarray:
+    """(N, 3) float64 coordinates of a shape key block, in bulk."""
+    buffer = np.empty(3 * len(block.data), dtype=np.float32)
+    block.data.foreach_get("co", buffer)
+    return buffer.reshape(-1, 3).astype(np.float64)
+
+
+# Arrays in ID properties: id_data[key] = {name: {"kind": 'f'|'i'|'s'|'b', "shape": "d0,d1", "data": ...}}.
+# Floats are stored as float64 arrays, integers as int32, strings as a list of str; never pickle.
+
+def store_arrays(id_data, key: str, arrays) -> None:
+    """Store a mapping of plain numpy arrays (numbers or strings, any shape) under ``id_data[key]``,
+    replacing whatever was there."""
+    group = {}
+    for name, value in arrays.items():
+        array = np.asarray(value)
+        shape = ",".join(str(d) for d in array.shape)
+        if array.dtype.kind in "US":
+            group[name] = {"kind": "s", "shape": shape, "data": [str(s) for s in array.ravel()]}
+        elif array.dtype.kind == "b":
+            group[name] = {"kind": "b", "shape": shape, "data": array.ravel().astype(np.int32)}
+        elif array.dtype.kind in "iu":
+            if array.size and np.abs(array).max() >= 2 ** 31:
+                raise ValueError(f"store_arrays: integer array {name!r} does not fit in int32")
+            group[name] = {"kind": "i", "shape": shape, "data": array.ravel().astype(np.int32)}
+        elif array.dtype.kind == "f":
+            group[name] = {"kind": "f", "shape": shape, "data": array.ravel().astype(np.float64)}
+        else:
+            raise ValueError(f"store_arrays: {name!r} has unsupported dtype {array.dtype}")
+        if array.size == 0:
+            group[name]["data"] = []
+    if key in id_data:
+        del id_data[key]
+    id_data[key] = group
+
+
+def load_arrays(id_data, key: str) -> dict[str, np.ndarray] | None:
+    """The arrays stored by :func:`store_arrays` under ``id_data[key]`` (None if there are none)."""
+    group = id_data.get(key)
+    if group is None:
+        return None
+    out = {}
+    for name in group.keys():
+        entry = group[name]
+        shape = tuple(int(d) for d in str(entry["shape"]).split(",") if d != "")
+        kind = str(entry["kind"])
+        data = entry["data"]
+        if kind == "s":
+            array = np.array([str(s) for s in data], dtype=str)
+        elif kind == "f":
+            array = np.array(data, dtype=np.float64) if len(data) else np.zeros(0)
+        elif kind == "i":
+            array = np.array(data, dtype=np.int64) if len(data) else np.zeros(0, dtype=np.int64)
+        else:
+            array = np.array(data, dtype=bool) if len(data) else np.zeros(0, dtype=bool)
+        out[name] = array.reshape(shape)
+    return out

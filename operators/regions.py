@@ -1,0 +1,317 @@
+"""Face regions of marker empties: assign by hand, assign automatically, select a region's markers.
+
+Conventions
+-----------
+* **Storage.** A marker's region is the plain string custom property ``obj["orthoface_region"]`` (one of
+  ``core.regions.REGION_NAMES``). No property = unassigned. Reference markers (nose, bridge, temples, brow
+  centre) are left unassigned on purpose: they move with the skull, not with expressions.
+* **Colour.** Assigning sets the empty's object colour (``obj.color``) to its region's colour
+  (:data:`REGION_COLORS`; unassigned markers are grey), shown in the viewport with Object colour shading.
+* **Auto-assignment** (:func:`core.regions.auto_assign`): name heuristics first, then geometry in a frontal
+  face frame built from each marker's mean position. Blender's frame is Z up with the face looking toward -Y
+  (how ``import_anim.facial_mocap`` brings in Y-up files); names refine that frame when they can.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+
+from ..core import regions as core_regions
+from . import io
+
+REGION_KEY = "orthoface_region"
+
+REGION_COLORS = {
+    "forehead": (0.95, 0.85, 0.25, 1.0),
+    "left_eyebrow": (0.95, 0.55, 0.10, 1.0),
+    "right_eyebrow": (0.80, 0.35, 0.05, 1.0),
+    "left_eye": (0.25, 0.65, 1.00, 1.0),
+    "right_eye": (0.10, 0.35, 0.90, 1.0),
+    "left_cheek": (0.45, 0.90, 0.35, 1.0),
+    "right_cheek": (0.15, 0.65, 0.20, 1.0),
+    "upper_lip": (1.00, 0.35, 0.55, 1.0),
+    "lower_lip": (0.80, 0.10, 0.30, 1.0),
+    "jaw": (0.65, 0.40, 0.95, 1.0),
+}
+UNASSIGNED_COLOR = (0.6, 0.6, 0.6, 1.0)
+
+REGION_ITEMS = [(r, r.replace("_", " ").title(), f"The {r.replace('_', ' ')} region")
+                for r in core_regions.REGION_NAMES]
+_ASSIGN_ITEMS = REGION_ITEMS + [('NONE', "None", "Unassign: the marker is not in any region (e.g. a reference "
+                                                 "marker)")]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Helpers other modules use
+
+def marker_region(obj) -> str:
+    """The region of marker ``obj`` ('' when unassigned)."""
+    region = obj.get(REGION_KEY, "")
+    return region if region in core_regions.REGION_NAMES else ""
+
+
+def set_marker_region(obj, region: str) -> None:
+    """Store ``region`` ('' or 'NONE' unassigns) on ``obj`` and colour it."""
+    if region and region != 'NONE':
+        obj[REGION_KEY] = region
+        obj.color = REGION_COLORS[region]
+    else:
+        if REGION_KEY in obj:
+            del obj[REGION_KEY]
+        obj.color = UNASSIGNED_COLOR
+
+
+def take_regions(collection) -> tuple[list, dict[str, list[str]], list[str]]:
+    """(markers, region -> labels in canonical order, unassigned labels) of a take."""
+    markers = io.take_markers(collection)
+    by_region = {region: [] for region in core_regions.REGION_NAMES}
+    unassigned = []
+    for obj in markers:
+        region = marker_region(obj)
+        (by_region[region] if region else unassigned).append(io.marker_label(obj))
+    return markers, {r: labels for r, labels in by_region.items() if labels}, unassigned
+
+
+def region_counts(collection) -> dict[str, int]:
+    """Markers per region (every region, 0 when empty) of a take."""
+    counts = {region: 0 for region in core_regions.REGION_NAMES}
+    if collection is not None:
+        for obj in io.take_markers(collection):
+            region = marker_region(obj)
+            if region:
+                counts[region] += 1
+    return counts
+
+
+def ensure_region_items(scene) -> None:
+    """Fill the scene's region list (the Regions panel's UIList) if it is missing or stale."""
+    settings = getattr(scene, "orthoface_face", None)
+    if settings is None:
+        return
+    names = [item.name for item in settings.region_items]
+    if names != list(core_regions.REGION_NAMES):
+        settings.region_items.clear()
+        for region in core_regions.REGION_NAMES:
+            settings.region_items.add().name = region
+
+
+def active_take(context):
+    """The active take collection or None (no error)."""
+    try:
+        return io.find_take(context)
+    except io.OrthoFaceError:
+        return None
+
+
+def select_region_markers(context, region: str, extend: bool = False, take=None) -> int:
+    """Select the markers of ``region`` in ``take`` (default: the active take); returns how many."""
+    take = take if take is not None else active_take(context)
+    if take is None:
+        return 0
+    view_layer = context.view_layer
+    chosen = [obj for obj in io.take_markers(take) if marker_region(obj) == region]
+    if not extend:
+        for obj in view_layer.objects:
+            if obj.select_get(view_layer=view_layer):
+                obj.select_set(False, view_layer=view_layer)
+    for obj in chosen:
+        if view_layer.objects.get(obj.name) is not None:
+            obj.select_set(True, view_layer=view_layer)
+    if chosen and view_layer.objects.get(chosen[0].name) is not None:
+        view_layer.objects.active = chosen[0]
+    return len(chosen)
+
+
+def rest_positions(collection, markers) -> np.ndarray:
+    """(M, 3) mean location of each marker over the take (NaN for a marker never present), in bulk."""
+    positions = io.read_take_positions(collection, markers)
+    if positions.shape[0] == 0:
+        return np.full((len(markers), 3), np.nan)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(positions).all(axis=2)
+        counts = valid.sum(axis=0)
+        total = np.where(valid[..., None], positions, 0.0).sum(axis=0)
+        return np.where(counts[:, None] > 0, total / np.maximum(counts, 1)[:, None], np.nan)
+
+
+# Blender's face frame for imported takes: Z up, the face looking toward -Y (see operators/io.py).
+BLENDER_UP = (0.0, 0.0, 1.0)
+BLENDER_FORWARD = (0.0, -1.0, 0.0)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Operators
+
+def _selected_markers(context) -> list:
+    return [obj for obj in (context.selected_objects or []) if obj.get(io.ROLE_KEY) == "marker"]
+
+
+class ORTHOFACE_OT_assign_region(bpy.types.Operator):
+    """Put the selected marker empties in a face region (None removes them from every region)"""
+    bl_idname = "orthoface.assign_region"
+    bl_label = "Assign Region"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    region: EnumProperty(name="Region", items=_ASSIGN_ITEMS, default="jaw",
+                         description="The region to put the selected markers in")
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        if not _selected_markers(context):
+            cls.poll_message_set("Select marker empties of a take first")
+            return False
+        return True
+
+    def execute(self, context):
+        markers = _selected_markers(context)
+        if not markers:
+            self.report({'ERROR'}, "No marker empties are selected")
+            return {'CANCELLED'}
+        for obj in markers:
+            set_marker_region(obj, self.region)
+        ensure_region_items(context.scene)
+        what = "unassigned" if self.region == 'NONE' else f"assigned to {self.region}"
+        self.report({'INFO'}, f"{len(markers)} marker(s) {what}")
+        return {'FINISHED'}
+
+
+class ORTHOFACE_OT_auto_regions(bpy.types.Operator):
+    """Assign every marker of a take to a face region from its name, or from its place on the face when the
+    name does not say; reference markers (nose, bridge, temples) stay unassigned"""
+    bl_idname = "orthoface.auto_regions"
+    bl_label = "Auto Assign Regions"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    take: StringProperty(name="Take", default="", description="Take collection (empty: the active take)")
+    keep_existing: BoolProperty(name="Keep Existing", default=False,
+                                description="Leave markers that already have a region as they are")
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        if not io.takes():
+            cls.poll_message_set("Import a facial mocap take first")
+            return False
+        return True
+
+    def execute(self, context):
+        try:
+            coll = io.find_take(context, self.take)
+            markers = io.take_markers(coll)
+            if not markers:
+                raise io.OrthoFaceError(f"Take '{coll.name}' has no marker empties")
+            labels = [io.marker_label(obj) for obj in markers]
+            result = core_regions.auto_assign(labels, rest_positions(coll, markers), BLENDER_UP, BLENDER_FORWARD)
+        except io.OrthoFaceError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        changed = 0
+        for obj, label in zip(markers, labels):
+            if self.keep_existing and marker_region(obj):
+                continue
+            set_marker_region(obj, result.regions.get(label, ""))
+            changed += 1
+        ensure_region_items(context.scene)
+        counts = region_counts(coll)
+        placed = sum(counts.values())
+        self.report({'INFO'}, f"'{coll.name}': {placed} of {len(markers)} markers in "
+                              f"{sum(1 for c in counts.values() if c)} regions"
+                              + (f", {len(result.by_geometry)} placed by position" if result.by_geometry else "")
+                              + (f"; reference (no region): {', '.join(result.reference)}"
+                                 if result.reference else ""))
+        if result.unplaced:
+            shown = "; ".join(f"{label}: {why}" for label, why in list(result.unplaced.items())[:10])
+            more = f" (and {len(result.unplaced) - 10} more)" if len(result.unplaced) > 10 else ""
+            self.report({'WARNING'}, f"Could not place {len(result.unplaced)} marker(s): {shown}{more}")
+        return {'FINISHED'}
+
+
+class ORTHOFACE_OT_select_region(bpy.types.Operator):
+    """Select the markers of a face region in the active take"""
+    bl_idname = "orthoface.select_region"
+    bl_label = "Select Region Markers"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    region: EnumProperty(name="Region", items=REGION_ITEMS, description="The region whose markers to select")
+    extend: BoolProperty(name="Extend", default=False, description="Add to the selection instead of replacing it")
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        if active_take(context) is None:
+            cls.poll_message_set("There is no active take (import one, or make one active)")
+            return False
+        return True
+
+    def execute(self, context):
+        count = select_region_markers(context, self.region, self.extend)
+        if not count:
+            self.report({'WARNING'}, f"No marker of the active take is in {self.region}")
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"Selected {count} {self.region} marker(s)")
+        return {'FINISHED'}
+
+
+class ORTHOFACE_OT_refresh_regions(bpy.types.Operator):
+    """Set up the list of face regions shown in the Regions panel"""
+    bl_idname = "orthoface.refresh_regions"
+    bl_label = "Set Up Region List"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        if getattr(context.scene, "orthoface_face", None) is None:
+            cls.poll_message_set("OrthoFace scene settings are not registered")
+            return False
+        return True
+
+    def execute(self, context):
+        ensure_region_items(context.scene)
+        return {'FINISHED'}
+
+
+classes = (
+    ORTHOFACE_OT_assign_region,
+    ORTHOFACE_OT_auto_regions,
+    ORTHOFACE_OT_select_region,
+    ORTHOFACE_OT_refresh_regions,
+)
+
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
+@bpy.app.handlers.persistent
+def _load_post(*_args):
+    for scene in bpy.data.scenes:
+        ensure_region_items(scene)
+
+
+def _first_fill():
+    try:
+        _load_post()
+    except Exception:  # noqa: BLE001 -- data may still be restricted; the panel offers the button
+        pass
+    return None
+
+
+def register():
+    _register_classes()
+    bpy.app.handlers.load_post.append(_load_post)
+    bpy.app.timers.register(_first_fill, first_interval=0.1)
+
+
+def unregister():
+    if _load_post in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(_load_post)
+    if bpy.app.timers.is_registered(_first_fill):
+        bpy.app.timers.unregister(_first_fill)
+    _unregister_classes()
