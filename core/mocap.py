@@ -23,8 +23,8 @@ C3D
 
     ``write_c3d`` writes Intel float32 storage in millimetres by default (``units=`` picks another),
     residual 0 for a present marker and residual -1 (coordinates 0) for a gap. Labels are chunked over
-    POINT:LABELS, LABELS2, ... 255 at a time. C3D frame numbers are 1 .. 65534 for the first frame (the
-    header field is 16-bit).
+    POINT:LABELS, LABELS2, ... 255 at a time. The first frame must be 1 .. 65535 (a 16-bit header field);
+    labels are at most 125 bytes of UTF-8 (255 of them must fit one parameter).
 
 TRC
     The tab-separated Motion Analysis / OpenSim format::
@@ -241,7 +241,7 @@ C3D_MAGIC = 0x50
 C3D_PROCESSORS = (c3d.PROCESSOR_INTEL, c3d.PROCESSOR_DEC, c3d.PROCESSOR_MIPS)
 C3D_LABELS_PER_PARAMETER = 255  # dimensions are bytes, so POINT:LABELS holds at most 255 entries
 C3D_MAX_LABEL_BYTES = 125  # 255 labels x 125 bytes keeps a parameter under its 16-bit size field
-C3D_MAX_FIRST_FRAME = 65534  # the header's first-frame field is 16-bit
+C3D_MAX_FIRST_FRAME = 65535  # the header's first-frame field is 16-bit
 
 
 def read_c3d(path) -> Take:
@@ -257,7 +257,8 @@ def read_c3d(path) -> Take:
                 layout = _C3dLayout.of(reader, file_size)
                 labels = _c3d_labels(reader, layout.n_points)
                 units, units_warning = _c3d_units(reader)
-                positions = _c3d_positions(reader, layout) * _metres_per(units)
+                metres_per_unit = _metres_per(units)
+                positions = _c3d_positions(reader, layout) * metres_per_unit
         _check_labels(labels)
         messages = [str(warning.message).strip() for warning in caught]
         if units_warning:

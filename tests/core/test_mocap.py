@@ -563,11 +563,17 @@ def test_infinite_text_value_is_reported(tmp_path):
 # Takes a format cannot hold
 
 
-def test_c3d_first_frame_must_fit_the_header(tmp_path):
-    take = synthetic_take(first_frame=0)
+@pytest.mark.parametrize("first_frame", [0, 65536])
+def test_c3d_first_frame_must_fit_the_header(tmp_path, first_frame):
     with pytest.raises(ValueError, match="first frame"):
-        mocap.write(take, tmp_path / "zero.c3d")
-    assert not (tmp_path / "zero.c3d").exists()
+        mocap.write(synthetic_take(first_frame=first_frame), tmp_path / "outside.c3d")
+    assert not (tmp_path / "outside.c3d").exists()
+
+
+def test_c3d_keeps_the_largest_first_frame(tmp_path):
+    take = synthetic_take(n_frames=3, first_frame=65535)
+    mocap.write(take, tmp_path / "late.c3d")
+    assert_same_take(mocap.read(tmp_path / "late.c3d"), take)
 
 
 def test_c3d_labels_have_a_length_limit(tmp_path):
