@@ -13,6 +13,7 @@ SUBMODULES = (
     "operators.regions",
     "operators.model",
     "ui.menus",
+    "ui.panels",
 )
 
 

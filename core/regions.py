@@ -319,6 +319,19 @@ def auto_assign(labels, positions=None, up=(0.0, 1.0, 0.0), forward=(0.0, 0.0, 1
         mouth_x, mouth_y = x[lips].mean(), y[lips].mean()
     else:
         mouth_x, mouth_y = x0, y_min + MOUTH_HEIGHT * height
+    # Lip markers whose name gives no upper/lower: split them where their heights have the widest gap.
+    lip_y = [y[i] for i in face if hints[i]["family"] == "lip" and hints[i]["part"] is None] + [
+        y[i] for i in need_geometry if ok[i] and hints[i]["family"] is None and
+        (((x[i] - mouth_x) / (LIP_HALF_WIDTH * height)) ** 2
+         + ((y[i] - mouth_y) / (LIP_HALF_HEIGHT * height)) ** 2) <= 1.0]
+    lip_split = mouth_y
+    if len(lip_y) >= 4:
+        ys = _np.sort(lip_y)
+        inner = slice(1, len(ys) - 1)             # never split off a single extreme marker
+        gaps = _np.diff(ys)[inner]
+        if gaps.size:
+            g = int(_np.argmax(gaps)) + 1
+            lip_split = 0.5 * (ys[g] + ys[g + 1])
     for i in need_geometry:
         label, hint = labels[i], hints[i]
         if not ok[i]:
@@ -347,7 +360,7 @@ def auto_assign(labels, positions=None, up=(0.0, 1.0, 0.0), forward=(0.0, 0.0, 1
             else:
                 family = "cheek"
         if family == "lip":
-            part = hint["part"] or ("upper" if y[i] >= mouth_y else "lower")
+            part = hint["part"] or ("upper" if y[i] >= lip_split else "lower")
             region = f"{part}_lip"
         elif family in ("eyebrow", "eye", "cheek"):
             region = f"{side}_{family}"

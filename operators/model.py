@@ -511,43 +511,10 @@ class ORTHOFACE_OT_bake_markers(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ORTHOFACE_OT_export_baked(bpy.types.Operator):
-    """Export the model's last baked take (.c3d, .trc or .csv by extension)"""
-    bl_idname = "orthoface.export_baked"
-    bl_label = "Export Baked Take"
-    bl_options = {'REGISTER'}
-
-    model: StringProperty(name="Model", default="", description="Model object (empty: the scene's model)")
-
-    @classmethod
-    def poll(cls, context):
-        try:
-            obj = find_model_object(context, "")
-        except io.OrthoFaceError as error:
-            cls.poll_message_set(str(error))
-            return False
-        if bpy.data.collections.get(str(obj.get(LAST_BAKE_KEY, ""))) is None:
-            cls.poll_message_set("Bake the model's markers first")
-            return False
-        return True
-
-    def invoke(self, context, event):
-        try:
-            obj = find_model_object(context, self.model)
-        except io.OrthoFaceError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
-        return bpy.ops.export_anim.facial_mocap('INVOKE_DEFAULT', take=str(obj.get(LAST_BAKE_KEY, "")))
-
-    def execute(self, context):
-        return self.invoke(context, None)
-
-
 classes = (
     ORTHOFACE_OT_build_model,
     ORTHOFACE_OT_project_take,
     ORTHOFACE_OT_bake_markers,
-    ORTHOFACE_OT_export_baked,
 )
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)

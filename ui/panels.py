@@ -1,0 +1,197 @@
+"""The 3D Viewport sidebar tab "OrthoFace": Take, Regions, Model, Weights, Output. Draw only: no data changes,
+no math (counts and the stored model's statistics are read through the operators' helpers)."""
+
+import bpy
+
+from ..core.regions import REGION_NAMES
+from ..operators import io
+from ..operators import model as model_ops
+from ..operators import regions as regions_ops
+from . import lists
+
+CATEGORY = "OrthoFace"
+
+
+def _title(name: str) -> str:
+    return name.replace("_", " ").title()
+
+
+def _model_object(context):
+    try:
+        return model_ops.find_model_object(context, "")
+    except io.OrthoFaceError:
+        return None
+
+
+def _stored_model(obj):
+    if obj is None:
+        return None
+    try:
+        return model_ops.get_model(obj)
+    except io.OrthoFaceError:
+        return None
+
+
+class _OrthoFacePanel:
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = CATEGORY
+
+
+class VIEW3D_PT_orthoface(_OrthoFacePanel, bpy.types.Panel):
+    """Facial motion capture editing with orthogonal blendshapes"""
+    bl_idname = "VIEW3D_PT_orthoface"
+    bl_label = "OrthoFace"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.operator("import_anim.facial_mocap", text="Import Facial Mocap", icon='IMPORT')
+
+
+class VIEW3D_PT_orthoface_take(_OrthoFacePanel, bpy.types.Panel):
+    """The active take: its rate and frames"""
+    bl_idname = "VIEW3D_PT_orthoface_take"
+    bl_label = "Take"
+    bl_parent_id = "VIEW3D_PT_orthoface"
+
+    def draw(self, context):
+        layout = self.layout
+        settings = getattr(context.scene, "orthoface", None)
+        if settings is not None:
+            layout.prop_search(settings, "take", bpy.data, "collections", text="Take")
+        take = regions_ops.active_take(context)
+        if take is None:
+            layout.label(text="No take: import one", icon='INFO')
+            return
+        col = layout.column(align=True)
+        col.label(text=f"Rate: {float(take.get('orthoface_rate', 0.0)):g} Hz")
+        n_frames = int(take.get("orthoface_n_frames", 0))
+        start = float(take.get("orthoface_frame_start", 1.0))
+        step = float(take.get("orthoface_frame_step", 1.0))
+        col.label(text=f"Frames: {n_frames} ({start:g} to {start + step * max(n_frames - 1, 0):g})")
+        col.label(text=f"Markers: {len(io.take_markers(take))}")
+        if take.get("orthoface_stabilized"):
+            col.label(text="Head motion removed", icon='CHECKMARK')
+        else:
+            layout.operator("orthoface.stabilize_head", icon='CON_CHILDOF')
+
+
+class VIEW3D_PT_orthoface_regions(_OrthoFacePanel, bpy.types.Panel):
+    """Face regions of the active take's markers"""
+    bl_idname = "VIEW3D_PT_orthoface_regions"
+    bl_label = "Regions"
+    bl_parent_id = "VIEW3D_PT_orthoface"
+
+    def draw(self, context):
+        layout = self.layout
+        settings = getattr(context.scene, "orthoface_face", None)
+        if settings is None:
+            return
+        if len(settings.region_items) != len(REGION_NAMES):
+            layout.operator("orthoface.refresh_regions", icon='FILE_REFRESH')
+        else:
+            layout.template_list(lists.ORTHOFACE_UL_regions.bl_idname, "", settings, "region_items",
+                                 settings, "region_index", rows=len(REGION_NAMES))
+        row = layout.row(align=True)
+        row.operator("orthoface.auto_regions", icon='AUTO')
+        row.operator_menu_enum("orthoface.assign_region", "region", text="Assign", icon='GROUP_VERTEX')
+
+
+class VIEW3D_PT_orthoface_model(_OrthoFacePanel, bpy.types.Panel):
+    """Build the blendshape model and see how much of each region's motion it keeps"""
+    bl_idname = "VIEW3D_PT_orthoface_model"
+    bl_label = "Model"
+    bl_parent_id = "VIEW3D_PT_orthoface"
+
+    def draw(self, context):
+        layout = self.layout
+        settings = getattr(context.scene, "orthoface_face", None)
+        if settings is None:
+            return
+        col = layout.column(align=True)
+        col.prop(settings, "leaf_components")
+        col.prop(settings, "mid_components")
+        col.prop(settings, "root_components")
+        layout.prop(settings, "skip_gaps")
+        op = layout.operator("orthoface.build_model", icon='MESH_DATA')
+        op.leaf_components = settings.leaf_components
+        op.mid_components = settings.mid_components
+        op.root_components = settings.root_components
+        op.skip_gaps = settings.skip_gaps
+        layout.prop(settings, "model")
+        obj = _model_object(context)
+        model = _stored_model(obj)
+        if model is None:
+            return
+        layout.operator("orthoface.project_take", icon='SHAPEKEY_DATA')
+        box = layout.box()
+        box.label(text=f"Variance retained ({model.n_frames_fit} frames)")
+        for node in [n for n in ("whole_face", "upper_face", "lower_face") if n in model.variance_retained] + \
+                list(model.region_names):
+            row = box.row()
+            row.label(text=f"{_title(node)} ({model.components[node]})")
+            row.progress(factor=float(model.variance_retained[node]),
+                         text=f"{100 * model.variance_retained[node]:.1f}%")
+
+
+class VIEW3D_PT_orthoface_weights(_OrthoFacePanel, bpy.types.Panel):
+    """The blendshape weights, one box per region with its lock (the paper's control window)"""
+    bl_idname = "VIEW3D_PT_orthoface_weights"
+    bl_label = "Weights"
+    bl_parent_id = "VIEW3D_PT_orthoface"
+
+    def draw(self, context):
+        layout = self.layout
+        obj = _model_object(context)
+        model = _stored_model(obj)
+        key = model_ops.model_key(obj)
+        if model is None or key is None:
+            layout.label(text="Build a model first", icon='INFO')
+            return
+        locks = obj.orthoface_face
+        layout.prop(locks, "method")
+        for region in model.region_names:
+            box = layout.box()
+            header = box.row()
+            header.label(text=_title(region))
+            prop = f"lock_{region}"
+            locked = getattr(locks, prop)
+            header.prop(locks, prop, text="", icon='LOCKED' if locked else 'UNLOCKED', emboss=False)
+            col = box.column(align=True)
+            col.enabled = not locked
+            for name in (model.names[k] for k in model.region_components[region]):
+                block = key.key_blocks.get(name)
+                if block is not None:
+                    col.prop(block, "value", text=name, slider=True)
+
+
+class VIEW3D_PT_orthoface_output(_OrthoFacePanel, bpy.types.Panel):
+    """Bake the edited weights back into markers and export them"""
+    bl_idname = "VIEW3D_PT_orthoface_output"
+    bl_label = "Output"
+    bl_parent_id = "VIEW3D_PT_orthoface"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.operator("orthoface.bake_markers", icon='REC')
+        obj = _model_object(context)
+        baked = str(obj.get(model_ops.LAST_BAKE_KEY, "")) if obj is not None else ""
+        if baked and bpy.data.collections.get(baked) is not None:
+            layout.label(text=f"Last bake: {baked}")
+            op = layout.operator("export_anim.facial_mocap", text="Export Baked Take", icon='EXPORT')
+            op.take = baked
+        else:
+            layout.operator("export_anim.facial_mocap", text="Export Take", icon='EXPORT')
+
+
+classes = (
+    lists.ORTHOFACE_UL_regions,
+    VIEW3D_PT_orthoface,
+    VIEW3D_PT_orthoface_take,
+    VIEW3D_PT_orthoface_regions,
+    VIEW3D_PT_orthoface_model,
+    VIEW3D_PT_orthoface_weights,
+    VIEW3D_PT_orthoface_output,
+)
+
+register, unregister = bpy.utils.register_classes_factory(classes)
