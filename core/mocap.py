@@ -22,7 +22,9 @@ C3D
     bound. Warnings the ``c3d`` package raises while reading are kept in ``take.metadata["warnings"]``.
 
     ``write_c3d`` writes Intel float32 storage in millimetres by default (``units=`` picks another),
-    residual 0 for a present marker and residual -1 (coordinates 0) for a gap. Labels are chunked over
+    residual 0 for a present marker and residual -1 for a gap. (The c3d package does not rewrite the
+    coordinate words of a gap, so they hold that marker's previous value, or 0 before it is first seen;
+    C3D readers, ezc3d included, ignore the coordinates of a negative residual.) Labels are chunked over
     POINT:LABELS, LABELS2, ... 255 at a time. The first frame must be 1 .. 65535 (a 16-bit header field);
     labels are at most 125 bytes of UTF-8 (255 of them must fit one parameter).
 
@@ -385,11 +387,10 @@ def write_c3d(take: Take, path, units: str = "mm") -> None:
     _set_c3d_text_array(writer, "DESCRIPTIONS", "Point descriptions.", [b""] * take.n_markers)
     writer.set_start_frame(int(take.first_frame))
 
-    missing = np.isnan(take.positions).any(axis=2)
+    # Rows of x, y, z, residual, camera mask. The c3d writer stores no coordinates for a negative residual.
     points = np.zeros((take.n_frames, take.n_markers, 5), dtype=np.float32)
-    # Coordinates of a gap stay 0 (the writer leaves them untouched); residual -1 marks the gap.
-    points[..., :3] = np.where(missing[..., None], 0.0, take.positions / METRES_PER_UNIT[units])
-    points[missing, 3] = -1.0
+    points[..., :3] = take.positions / METRES_PER_UNIT[units]
+    points[np.isnan(take.positions).any(axis=2), 3] = -1.0
     no_analog = np.zeros((0, 0), dtype=np.float32)
     writer.add_frames([(frame_points, no_analog) for frame_points in points])
 
@@ -527,14 +528,18 @@ CSV_AXES = ("_X", "_Y", "_Z")
 def read_csv(path) -> Take:
     """Read an OrthoFace CSV (``frame,time,<label>_X,<label>_Y,<label>_Z,...`` in metres)."""
     with _as_format_error(path, "CSV"):
-        reader = csv.reader(io.StringIO(_text(path), newline=""))
-        numbered_rows = [(reader.line_num, row) for row in reader if any(field.strip() for field in row)]
-        declared_rate = None
-        while numbered_rows and numbered_rows[0][1][0].startswith("#"):
-            comment = ",".join(numbered_rows.pop(0)[1])[1:]
-            key, _, value = comment.partition("=")
+        body = _text(path)
+        # Comments are taken off as plain lines, so a quote inside one cannot swallow the rows below.
+        comment_lines, declared_rate = 0, None
+        while body.startswith("#"):
+            comment, _, body = body.partition("\n")
+            comment_lines += 1
+            key, _, value = comment[1:].partition("=")
             if key.strip().lower() == "rate":
                 declared_rate = _check_rate(_parse_number(value, "'# rate=' comment"), "'# rate=' comment")
+        reader = csv.reader(io.StringIO(body, newline=""))
+        numbered_rows = [(comment_lines + reader.line_num, row) for row in reader
+                         if any(field.strip() for field in row)]
         if not numbered_rows:
             raise MocapFormatError("CSV file has no header row")
         labels = _csv_labels(numbered_rows[0][1])

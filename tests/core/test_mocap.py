@@ -596,3 +596,13 @@ def test_infinite_positions_are_not_written(tmp_path, extension):
     take.positions[0, 0, 0] = np.inf
     with pytest.raises(ValueError, match="infinite"):
         mocap.write(take, tmp_path / f"inf.{extension}")
+
+
+def test_csv_comments_may_hold_commas_and_quotes(tmp_path):
+    text = '# exported by "Tool, v2\n# rate=30\nframe,time,Chin_X,Chin_Y,Chin_Z\n1,0,0.1,0.2,0.3\n2,,0.1,,0.3\n'
+    path = write_text(tmp_path, "comments.csv", text)
+    assert_format_error(path, "line 5", "frame and time must be finite")  # line numbers count the comments
+    path.write_text(text.replace("2,,0.1", "2,0.033,0.1"), encoding="utf-8")
+    take = mocap.read(path)
+    assert take.rate == 30.0 and take.n_frames == 2
+    assert np.isnan(take.positions[1, 0]).all()
