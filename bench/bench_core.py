@@ -95,7 +95,7 @@ def quality_on_real_takes(takes, regions, stabilise: bool):
     split = [int(0.7 * len(p)) for p in positions]
     train = np.concatenate([p[:n] for p, n in zip(positions, split)])
     tests = [p[n:] for p, n in zip(positions, split)]
-    model = OrthoBlendshapeModel.fit(train, labels, regions)
+    model = OrthoBlendshapeModel.fit(train, labels, regions, take_starts=np.cumsum([0] + split[:-1]))
     index = model.marker_indices(labels)
     figures = {"variance": dict(model.variance_retained)}
 

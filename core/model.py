@@ -103,6 +103,7 @@ class OrthoBlendshapeModel:
       variance_retained  node name → fraction of that node's variance its components keep
       explained_variance (K,) variance of each weight in the training take (σ² of the blendshape)
       weight_covariance  (K, K) covariance of the weights in the training take (cross-region statistics)
+      weight_change_covariance (K, K) second moment of frame-to-frame weight changes: how regions move together
       node_bases         internal node name → (k, 3·Mm) orthonormal rows, zero outside the node's markers
       hierarchy          the :class:`~core.regions.Hierarchy` over the regions
       fit_labels         the labels given to ``fit`` (the default for ``project``)
@@ -117,7 +118,7 @@ class OrthoBlendshapeModel:
     @_ClassOrInstanceMethod
     def fit(self, positions, labels, regions: Mapping[str, Sequence[str]], leaf_components: int = 3,
             mid_components: int = 10, root_components: int = 20, leaf_variance: float | None = None,
-            hierarchy: Mapping[str, Sequence[str]] | None = None):
+            hierarchy: Mapping[str, Sequence[str]] | None = None, take_starts: Sequence[int] = ()):
         """Fit the region PCAs (and node PCAs) to marker frames ``positions`` (F, M, 3) named by ``labels``.
 
         ``regions`` maps region name → marker labels; markers in no region are not modelled. With
@@ -125,6 +126,11 @@ class OrthoBlendshapeModel:
         ``leaf_components``. Internal nodes keep ``mid_components`` (the root ``root_components``), clipped to
         what the node's markers and frames can support. The covariance is accumulated in blocks of frames, so
         memory stays flat in the take's length and float32 input is never copied whole.
+
+        Frames should be in time order: the statistics of frame-to-frame weight changes (what the
+        ``"conditional"`` propagation learns from) come from consecutive frames. ``take_starts`` lists the frames
+        where a new take begins when several are concatenated, so the jump between takes is not learned as
+        motion; jumps far beyond the take's usual frame-to-frame change are skipped anyway.
         """
         labels = _check_labels(labels, "fit labels")
         positions, _ = _as_frames(positions, len(labels), "fit positions")
@@ -201,6 +207,8 @@ class OrthoBlendshapeModel:
         self.variance_retained = retained
         self.explained_variance = np.array(variances)
         self.weight_covariance = self.basis @ covariance @ self.basis.T
+        self.weight_change_covariance = _weight_change_covariance(
+            positions, marker_indices, self.basis, mean, take_starts)
         self.node_bases = node_bases
         self.hierarchy = tree
         self.fit_labels = labels
@@ -374,6 +382,7 @@ class OrthoBlendshapeModel:
             "region_marker_counts": np.array([len(self.regions[r]) for r in self.region_names]),
             "explained_variance": self.explained_variance,
             "weight_covariance": self.weight_covariance,
+            "weight_change_covariance": self.weight_change_covariance,
             "node_names": np.array(tree.order, dtype=str),
             "node_parents": np.array([tree.parent.get(n, "") for n in tree.order], dtype=str),
             "node_components": np.array([self.components[n] for n in tree.order]),
@@ -405,6 +414,7 @@ class OrthoBlendshapeModel:
                              for i, region in enumerate(strings("region_names"))}
             model.explained_variance = np.asarray(data["explained_variance"], dtype=np.float64)
             model.weight_covariance = np.asarray(data["weight_covariance"], dtype=np.float64)
+            model.weight_change_covariance = np.asarray(data["weight_change_covariance"], dtype=np.float64)
             nodes, parents = strings("node_names"), strings("node_parents")
             children: dict[str, list[str]] = {}
             for node, parent in zip(nodes, parents):
@@ -467,6 +477,37 @@ def _chunked_mean_covariance(positions: np.ndarray, marker_indices: np.ndarray, 
     centred_mean = total / n_frames
     covariance = (products - n_frames * np.outer(centred_mean, centred_mean)) / max(n_frames - 1, 1)
     return shift + centred_mean, (covariance + covariance.T) / 2
+
+
+# A frame-to-frame change this many times the take's median change is a cut between takes (or a marker swap),
+# not motion: it is left out of the change statistics.
+JUMP_FACTOR = 20.0
+
+
+def _weight_change_covariance(positions, marker_indices, basis, mean, take_starts) -> np.ndarray:
+    """Second moment of consecutive frames' weight changes, skipping take boundaries and jumps."""
+    n_frames = positions.shape[0]
+    starts = np.asarray(sorted(set(int(s) for s in take_starts)), dtype=int)
+    if starts.size and (starts.min() < 0 or starts.max() >= n_frames):
+        raise ValueError(f"take_starts must be frame indices in [0, {n_frames}), got {starts.tolist()}")
+    weights = np.empty((n_frames, basis.shape[0]))
+    n_dims = basis.shape[1]
+    for start in range(0, n_frames, CHUNK_FRAMES):
+        block = positions[start:start + CHUNK_FRAMES][:, marker_indices].reshape(-1, n_dims)
+        weights[start:start + CHUNK_FRAMES] = np.subtract(block, mean, dtype=np.float64) @ basis.T
+    changes = np.diff(weights, axis=0)
+    keep = np.ones(len(changes), bool)
+    keep[starts[starts > 0] - 1] = False                 # change i is frame i -> i+1
+    size = np.linalg.norm(changes, axis=1)
+    typical = np.median(size[keep]) if keep.any() else 0.0
+    if typical > 0:
+        keep &= size <= JUMP_FACTOR * typical
+    changes = changes[keep]
+    if len(changes) < basis.shape[0]:
+        # Too few changes to learn from (a handful of frames): fall back to the static covariance's shape.
+        centred = weights - weights.mean(axis=0)
+        return centred.T @ centred / max(n_frames - 1, 1)
+    return changes.T @ changes / len(changes)
 
 
 def _raise_nan(block, indices, labels, frame_offset):

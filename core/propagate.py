@@ -11,9 +11,12 @@ a small matrix ``T`` (edited components × K) and a batch of frames costs one ma
 ``"pinned"`` — the same traversal, but a node that holds known coordinates (edited and locked markers) solves
     least squares for its component coefficients on those coordinates only and updates only the other markers;
     a node with none projects like ``"hierarchical"``. The edit stays exact.
-``"conditional"`` — the Gaussian conditional expectation of the free regions' weights given the edited and
-    locked regions' weights, from the training take's weight covariance (ridge-regularised). Statistically
-    optimal for a Gaussian face, and the default: it predicts best on held-out real takes (README, benchmark).
+``"conditional"`` — the Gaussian conditional expectation of the free regions' weight change given the edited
+    regions' change and no change of the locked ones. The Gaussian is that of the training take's frame-to-frame
+    weight changes (ridge-regularised): an edit is a change, and how regions change together is what predicts
+    it (the static pose covariance also holds slow drifts between expressions, and predicts held-out edits
+    worse). Statistically optimal for Gaussian motion, and the default: it predicts best on held-out real takes
+    (README, benchmark).
 
 Several edited regions are handled together: a frame's edited set is the regions whose weights differ there,
 and frames are grouped by that set. For ``"hierarchical"`` and ``"pinned"`` the up phase visits all edited
@@ -30,7 +33,7 @@ METHODS = ("hierarchical", "pinned", "conditional")
 DEFAULT_METHOD = "conditional"
 # Ridge added to the known-weights covariance, relative to its mean variance: keeps the solve well posed when
 # regions are strongly correlated, and shrinks toward "no propagation" where the data says little.
-CONDITIONAL_RIDGE = 0.3
+CONDITIONAL_RIDGE = 0.1
 
 
 def visit_order(hierarchy, edited: Iterable[str], locked: Iterable[str] = ()) -> list[str]:
@@ -89,10 +92,10 @@ def _conditional_operator(model, edited: tuple, locked: tuple) -> np.ndarray:
                    else np.zeros(0, int))
     known = np.concatenate([edited_rows, locked_rows])
     free = np.setdiff1d(np.arange(n_components), known)
-    covariance = model.weight_covariance
+    covariance = model.weight_change_covariance
     known_cov = covariance[np.ix_(known, known)]
     ridge = CONDITIONAL_RIDGE * np.trace(known_cov) / max(known.size, 1)
-    # E[w_free | w_known] change = Σ_fk Σ_kk⁻¹ δw_known, with δw_locked = 0: only the edited columns matter.
+    # E[δw_free | δw_known] = Σ_fk Σ_kk⁻¹ δw_known, with δw_locked = 0: only the edited columns matter.
     gain = np.linalg.solve(known_cov + ridge * np.eye(known.size), covariance[np.ix_(known, free)])
     operator = np.zeros((edited_rows.size, n_components))
     operator[np.arange(edited_rows.size), edited_rows] = 1.0

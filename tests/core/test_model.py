@@ -69,6 +69,21 @@ def test_weight_covariance_is_that_of_the_projected_take(demo, fitted):
     assert np.allclose(fitted.weight_covariance, np.cov(weights.T), atol=1e-14)
 
 
+def test_weight_change_covariance_skips_take_boundaries_and_jumps(demo):
+    take, stable = demo
+    first, second = stable[:200], stable[300:480] + 0.01          # two takes; the second is offset 1 cm
+    joined = np.concatenate([first, second])
+    model = OrthoBlendshapeModel.fit(joined, take.labels, take.regions, take_starts=[200])
+    weights = model.project(joined)
+    changes = np.concatenate([np.diff(weights[:200], axis=0), np.diff(weights[200:], axis=0)])
+    assert np.allclose(model.weight_change_covariance, changes.T @ changes / len(changes), rtol=1e-10)
+    # Without take_starts the 1 cm cut is recognised as a jump, not motion.
+    unmarked = OrthoBlendshapeModel.fit(joined, take.labels, take.regions)
+    assert np.allclose(unmarked.weight_change_covariance, model.weight_change_covariance, rtol=1e-10)
+    with pytest.raises(ValueError, match="take_starts"):
+        OrthoBlendshapeModel.fit(joined, take.labels, take.regions, take_starts=[1000])
+
+
 def test_leaf_variance_picks_the_fewest_components(demo):
     take, stable = demo
     model = OrthoBlendshapeModel.fit(stable, take.labels, take.regions, leaf_variance=0.995)

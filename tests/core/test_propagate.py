@@ -112,7 +112,7 @@ def test_conditional_is_the_gaussian_conditional_mean(setup):
     ours = model.propagate(before, after, locked=["forehead"], method="conditional")
     known = np.concatenate([jaw, forehead])
     free = np.setdiff1d(np.arange(30), known)
-    sigma = model.weight_covariance
+    sigma = model.weight_change_covariance
     ridge = core.propagate.CONDITIONAL_RIDGE * np.trace(sigma[np.ix_(known, known)]) / known.size
     expected_change = sigma[np.ix_(free, known)] @ np.linalg.solve(
         sigma[np.ix_(known, known)] + ridge * np.eye(known.size),
@@ -202,7 +202,8 @@ def test_default_method_predicts_best_on_held_out_real_frames(animface_regions):
     takes = [core.mocap.read(animface_path(name)) for name in ANIMFACE_TAKES]
     split = [int(0.7 * t.n_frames) for t in takes]
     train = np.concatenate([t.positions[:n] for t, n in zip(takes, split)])
-    model = OrthoBlendshapeModel.fit(train, takes[0].labels, animface_regions)
+    model = OrthoBlendshapeModel.fit(train, takes[0].labels, animface_regions,
+                                     take_starts=np.cumsum([0] + split[:-1]))
     lag = 120
     errors = {name: [] for name in ("none",) + METHODS}
     for take, n in zip(takes, split):
