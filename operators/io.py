@@ -311,7 +311,10 @@ def read_take_file(filepath: str) -> mocap.Take:
     try:
         take = mocap.read(filepath)
     except (mocap.MocapFormatError, ValueError, OSError) as error:
-        raise OrthoFaceError(f"Cannot import {os.path.basename(filepath)}: {error}") from error
+        reason = str(error)
+        if reason.startswith(f"{filepath}: "):       # core names the file first; say it once
+            reason = reason[len(filepath) + 2:]
+        raise OrthoFaceError(f"Cannot import {os.path.basename(filepath)}: {reason}") from error
     if take.n_frames == 0 or take.n_markers == 0:
         raise OrthoFaceError(f"{os.path.basename(filepath)} holds {take.n_frames} frames of "
                              f"{take.n_markers} markers: nothing to import")

@@ -271,11 +271,14 @@ def _bad_files(tmp_path, core):
     return paths
 
 
-BAD_CASES = ["text_as_c3d", "truncated_c3d", "header_only_c3d", "binary_as_trc", "zero_frames_csv",
-             "zero_points_csv", "duplicate_labels_csv", "unknown_extension", "empty_file_trc", "missing_file"]
+# case -> a word the ERROR's reason must contain
+BAD_CASES = {"text_as_c3d": "C3D", "truncated_c3d": "truncated", "header_only_c3d": "C3D",
+             "binary_as_trc": "TRC", "zero_frames_csv": "no frames", "zero_points_csv": "columns",
+             "duplicate_labels_csv": "duplicate", "unknown_extension": "Unsupported file type",
+             "empty_file_trc": "TRC", "missing_file": "not found"}
 
 
-@pytest.mark.parametrize("case", BAD_CASES)
+@pytest.mark.parametrize("case", sorted(BAD_CASES))
 def test_bad_input_reports_error_and_changes_nothing(scene, run_op, core, tmp_path, case):
     # Something already in the scene, and a scene rate the import would change.
     assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(animface_path(JAW))).finished
@@ -286,7 +289,8 @@ def test_bad_input_reports_error_and_changes_nothing(scene, run_op, core, tmp_pa
     out = run_op(bpy.ops.import_anim.facial_mocap, filepath=str(path))
     assert out.result == {'CANCELLED'}
     errors = out.messages("ERROR")
-    assert len(errors) == 1 and len(errors[0]) > 10, out
+    assert len(errors) == 1 and BAD_CASES[case] in errors[0], out
+    assert str(path) not in errors[0] or case == "missing_file"      # the reason, not the path twice
     assert scene_state() == before
 
 
