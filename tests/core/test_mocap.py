@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from core import mocap
 from core.mocap import MocapFormatError, Take
-from tests.conftest import animface_path
+from testdata import animface_path
 
 ANIMFACE_FRAME_COUNTS = {"JawMoCap.c3d": 1590, "CheeksMoCap.c3d": 1499, "EyebrowsMoCap.c3d": 902}
 ANIMFACE_LABELS = set("""

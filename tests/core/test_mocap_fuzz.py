@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from core import mocap
 from core.mocap import MocapFormatError
-from tests.conftest import animface_path
+from testdata import animface_path
 
 # Generous for a 20-frame file that reads in a few ms; only a runaway loop or allocation gets near it.
 SECONDS_PER_READ = 5
