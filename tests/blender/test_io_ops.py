@@ -450,3 +450,61 @@ def test_stabilise_defaults_to_selected_then_guess(scene, run_op, core, io_ops, 
     assert run_op(bpy.ops.orthoface.stabilize_head, take="sel.001").finished
     assert list(bpy.data.collections["sel.001"]["orthoface_reference_markers"]) == \
         core.regions.guess_reference_markers(take.labels)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# blend_data: the bulk adapters the operators (and the shape-key work) build on
+
+def test_blend_data_write_read_and_sample(scene, blend_data):
+    obj = bpy.data.objects.new("probe", None)
+    scene.collection.objects.link(obj)
+    action = blend_data.ensure_action(obj, "probe_action")
+    assert action.name == "probe_action" and obj.animation_data.action == action
+    if blend_data.LAYERED_ACTIONS:
+        assert obj.animation_data.action_slot is not None
+    frames = np.array([1.0, 2.0, 4.0, 8.0])
+    values = np.array([0.0, 1.0, -1.0, 3.0])
+    codes = np.array([blend_data.interpolation_code(n) for n in ("LINEAR", "CONSTANT", "BEZIER", "LINEAR")],
+                     dtype=np.uint8)
+    (fcurve,) = blend_data.write_fcurves(obj, [blend_data.FCurveSpec("location", 1, frames, values, "G", codes)])
+    assert fcurve.group is not None and fcurve.group.name == "G"
+    assert blend_data.find_fcurve(obj, "location", 1) == fcurve
+    got_frames, got_values = blend_data.read_fcurve_keys(fcurve)
+    np.testing.assert_array_equal(got_frames, frames)
+    np.testing.assert_array_equal(got_values, values)
+    np.testing.assert_array_equal(blend_data.read_fcurve_interpolation(fcurve), codes)
+    probe = np.linspace(-2, 11, 131)
+    expected = np.array([fcurve.evaluate(f) for f in probe])
+    np.testing.assert_allclose(blend_data.sample_fcurve(fcurve, probe), expected, atol=1e-6)
+    table = blend_data.sample_fcurves(obj, [("location", 1), ("location", 0)], probe)
+    np.testing.assert_allclose(table[:, 0], expected, atol=1e-6)
+    assert np.isnan(table[:, 1]).all()                      # no curve: default
+    # keys_on_frames: values only where a key sits.
+    on = blend_data.keys_on_frames(fcurve, [1, 3, 4, 8, 9])
+    np.testing.assert_array_equal(np.isnan(on), [False, True, False, False, True])
+    # Merge: a new key on frame 4 replaces the old one; the result stays sorted.
+    blend_data.write_keys(fcurve, [4.0, 6.0], [10.0, 20.0], "LINEAR", replace=False)
+    got_frames, got_values = blend_data.read_fcurve_keys(fcurve)
+    np.testing.assert_array_equal(got_frames, [1, 2, 4, 6, 8])
+    np.testing.assert_array_equal(got_values, [0, 1, 10, 20, 3])
+    # Replace.
+    assert blend_data.write_keys(fcurve, [5.0], [7.0]) == 1
+    assert len(fcurve.keyframe_points) == 1
+    assert blend_data.remove_fcurves(obj, ["location"]) == 1
+    assert blend_data.find_fcurve(obj, "location", 1) is None
+
+
+def test_blend_data_shared_action_has_one_slot_per_object(scene, blend_data):
+    if not blend_data.LAYERED_ACTIONS:
+        pytest.skip("legacy actions animate one ID each")
+    a, b = (bpy.data.objects.new(name, None) for name in ("a", "b"))
+    shared = bpy.data.actions.new("shared")
+    positions = np.arange(2 * 2 * 3, dtype=float).reshape(2, 2, 3)
+    blend_data.write_locations([a, b], [1, 2], positions, action=shared)
+    assert a.animation_data.action == b.animation_data.action == shared
+    assert a.animation_data.action_slot != b.animation_data.action_slot
+    assert len(shared.slots) == 2
+    np.testing.assert_array_equal(blend_data.read_locations([a, b], [1, 2]), positions)
+    # An object without animation reads as NaN, not as its static location.
+    c = bpy.data.objects.new("c", None)
+    assert np.isnan(blend_data.read_locations([c], [1, 2])).all()

@@ -116,7 +116,10 @@ def test_disable_enable_twice_leaves_nothing(disabled):
         enabled = _state()
         assert set(OUR_CLASSES) <= set(enabled["classes"])
         assert all(len(funcs) == 1 for funcs in enabled["menus"].values()), "menu entry added twice"
-        assert enabled["handlers"] == baseline["handlers"], "the add-on adds no app handlers (yet)"
+        for name, funcs in enabled["handlers"].items():
+            extra = [f for f in funcs if f not in baseline["handlers"][name]]
+            assert all(getattr(f, "__module__", "").startswith(ADDON_MODULE) for f in extra), (name, extra)
+            assert len(extra) == len(set(extra)), f"{name} handler added twice"
         funcs = _our_functions()
         assert funcs, "add-on modules should be loaded"
         disable_addon()
