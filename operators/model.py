@@ -18,7 +18,8 @@ models are cached in memory keyed by ``(obj.session_uid, token)`` (:func:`get_mo
 **Projection and residuals.** ``project_take`` keys every shape key on every sample frame of the take (Key
 datablock action, data path ``key_blocks["<name>"].value``, F-curve groups named by region) and stores in
 ``obj["orthoface_projection"]``: the sample ``frames``, the per-frame ``residual`` (F, Mm, 3) = original −
-reconstruct(weights as written, float32-rounded), the take's markers the model does not use (``extra``, e.g. the
+reconstruct(weights as written, float32-rounded) (on a frame with a gap, which gets no keys: the original
+markers, NaN where missing, and ``valid`` False), the take's markers the model does not use (``extra``, e.g. the
 reference markers) and the take's axes/rate. ``bake_markers`` samples the shape-key F-curves, converts values to
 weights and writes ``reconstruct(weights) + residual`` (i.e. ``model.apply_edit`` of the original by the change
 in weights): unedited weights give back the original take, edits move only what the weights move.
@@ -356,7 +357,8 @@ def plan_projection(context, take_name: str, model_name: str) -> dict:
     written = weight_value(model, values.astype(np.float32).astype(np.float64), to="weight")
     indices = model.marker_indices(labels)
     residual = positions[:, indices] - model.reconstruct(np.where(valid[:, None], written, 0.0))
-    residual[~valid] = np.nan
+    # A frame with a gap gets no keys; it keeps its original markers (the present ones) when baked.
+    residual[~valid] = positions[~valid][:, indices]
     modelled = set(model.model_labels)
     extra_idx = [i for i, label in enumerate(labels) if label not in modelled]
     return dict(obj=obj, model=model, key=key, take=coll, labels=labels, frames=frames, values=values,
@@ -379,6 +381,7 @@ def write_projection(plan: dict) -> None:
     blend_data.store_arrays(obj, PROJECTION_KEY, {
         "frames": plan["frames"],
         "residual": plan["residual"],
+        "valid": plan["valid"],
         "labels": np.array(plan["labels"], dtype=str),
         "extra_labels": np.array(plan["extra_labels"] or [""], dtype=str)[:len(plan["extra_labels"])],
         "extra": plan["extra"],
@@ -449,8 +452,9 @@ def plan_bake(context, model_name: str, name: str) -> dict:
     frames = data["frames"]
     values = blend_data.read_shape_key_values(key, model.names, frames)
     weights = weight_value(model, values, to="weight")
-    model_positions = model.reconstruct(np.nan_to_num(weights)) + data["residual"]
-    model_positions[np.isnan(weights).any(axis=1)] = np.nan
+    valid = data["valid"].astype(bool) & np.isfinite(weights).all(axis=1)
+    model_positions = np.array(data["residual"], dtype=np.float64)      # gap frames: the original markers
+    model_positions[valid] += model.reconstruct(weights[valid])
     labels = [str(s) for s in data["labels"]]
     extra_labels = [str(s) for s in data["extra_labels"]]
     positions = np.full((frames.size, len(labels), 3), np.nan)

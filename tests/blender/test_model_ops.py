@@ -1,0 +1,381 @@
+"""Build / project / bake of the blendshape face model through the real operators, headless Blender, no mocks."""
+
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import animface_path, scene_state
+
+TOL = 1e-6          # metres
+
+
+@pytest.fixture
+def model_ops(addon):
+    return sys.modules[addon.__name__ + ".operators.model"]
+
+
+def full_state():
+    state = scene_state()
+    state["meshes"] = sorted(m.name for m in bpy.data.meshes)
+    state["keys"] = sorted(k.name for k in bpy.data.shape_keys)
+    state["props"] = sorted((o.name, tuple(sorted(o.keys()))) for o in bpy.data.objects)
+    return state
+
+
+def import_demo(run_op, core, tmp_path, name="demo", seconds=2.0, rate=60.0, transform=None):
+    take = core.synth.demo_take(seconds=seconds, rate=rate)
+    if transform is not None:
+        take = transform(take)
+    path = tmp_path / f"{name}.c3d"
+    core.mocap.write(take, str(path))
+    out = run_op(bpy.ops.import_anim.facial_mocap, filepath=str(path))
+    assert out.finished, out
+    return take, bpy.data.collections[name]
+
+
+@pytest.fixture
+def demo(scene, run_op, core, tmp_path):
+    take, coll = import_demo(run_op, core, tmp_path)
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    return take, coll
+
+
+def blender_positions(io_ops, coll):
+    markers = io_ops.take_markers(coll)
+    return [io_ops.marker_label(m) for m in markers], io_ops.read_take_positions(coll, markers)
+
+
+def build_and_project(run_op, coll, **build):
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name, **build)
+    assert out.finished, out
+    obj = bpy.data.objects[f"{coll.name} Model"]
+    out = run_op(bpy.ops.orthoface.project_take, take=coll.name, model=obj.name)
+    assert out.finished, out
+    return obj
+
+
+def evaluated_values(obj, names, frame):
+    bpy.context.scene.frame_set(int(frame))
+    blocks = obj.data.shape_keys.key_blocks
+    return np.array([blocks[name].value for name in names])
+
+
+def check_values_follow_projection(obj, model, labels, positions, frames):
+    weights = model.project(positions, labels)
+    for i in (0, len(frames) // 3, len(frames) - 1):
+        values = evaluated_values(obj, model.names, frames[i])
+        expected = weights[i] / model.standard_deviations
+        np.testing.assert_allclose(values, expected, rtol=1e-5, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Full pipeline on the demo take
+
+def test_build_model_object(demo, run_op, model_ops, io_ops, core):
+    take, coll = demo
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name, leaf_components=3, mid_components=10,
+                 root_components=20)
+    assert out.finished, out
+    obj = bpy.data.objects[f"{coll.name} Model"]
+    assert model_ops.is_model_object(obj) and bpy.context.scene.orthoface_face.model == obj
+    model = model_ops.get_model(obj)
+    labels, positions = blender_positions(io_ops, coll)
+    reference = core.model.OrthoBlendshapeModel.fit(positions, labels, take.regions)
+    assert model.names == reference.names and len(model.names) == 30
+    np.testing.assert_allclose(model.basis, reference.basis, atol=1e-9)
+    mesh = obj.data
+    assert len(mesh.vertices) == len(model.model_labels) == 86
+    assert len(mesh.polygons) > 100 and all(len(p.vertices) == 3 for p in mesh.polygons)
+    blocks = mesh.shape_keys.key_blocks
+    assert [b.name for b in blocks] == ["Basis"] + model.names
+    mean = model.mean.reshape(-1, 3)
+    np.testing.assert_allclose(model_ops.blend_data.vertex_positions(mesh), mean, atol=TOL)
+    sigma = model.standard_deviations
+    for k, name in enumerate(model.names):
+        co = model_ops.blend_data.shape_key_coordinates(blocks[name])
+        np.testing.assert_allclose(co, mean + sigma[k] * model.basis[k].reshape(-1, 3), atol=TOL)
+        assert blocks[name].slider_min <= -4 and blocks[name].slider_max >= 4
+    # slider 1.0 is one σ: the one conversion function
+    w = np.arange(len(sigma), dtype=float)
+    np.testing.assert_allclose(model_ops.weight_value(model, w, to="value"), w / sigma)
+    np.testing.assert_allclose(model_ops.weight_value(model, model_ops.weight_value(model, w), to="weight"), w)
+    assert "variance kept" in out.messages("INFO")[-1]
+
+
+def test_model_cache_and_storage(demo, run_op, model_ops, core):
+    _, coll = demo
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
+    obj = bpy.data.objects[f"{coll.name} Model"]
+    model = model_ops.get_model(obj)
+    assert model_ops.get_model(obj) is model                         # cached by session UID
+    model_ops.forget_model(obj)
+    decoded = model_ops.get_model(obj)                               # decoded from the ID properties
+    assert decoded is not model
+    stored = model_ops.blend_data.load_arrays(obj, model_ops.MODEL_KEY)
+    for key, value in model.to_dict().items():
+        if np.asarray(value).dtype.kind in "US":
+            assert [str(s) for s in np.ravel(stored[key])] == [str(s) for s in np.ravel(value)]
+        else:
+            np.testing.assert_array_equal(stored[key], value)
+    np.testing.assert_array_equal(decoded.basis, model.basis)
+    assert decoded.names == model.names and decoded.regions == model.regions
+
+
+def test_project_keys_and_evaluation(demo, run_op, model_ops, io_ops, blend_data):
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    key = obj.data.shape_keys
+    fcurves = blend_data.fcurve_collection(key)
+    labels, positions = blender_positions(io_ops, coll)
+    frames = io_ops.take_sample_frames(coll)
+    assert len(fcurves) == len(model.names)
+    for name in model.names:
+        fc = fcurves.find(f'key_blocks["{name}"].value')
+        assert fc is not None and fc.group.name == name.rsplit(".", 1)[0]
+        key_frames, _ = blend_data.read_fcurve_keys(fc)
+        np.testing.assert_array_equal(key_frames, frames)           # one key per frame
+    check_values_follow_projection(obj, model, labels, positions, frames)
+
+
+def test_mesh_follows_the_capture(demo, run_op, model_ops, io_ops):
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    labels, positions = blender_positions(io_ops, coll)
+    frame = 30
+    bpy.context.scene.frame_set(frame)
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    co = np.array([v.co[:] for v in evaluated.vertices])
+    index = [labels.index(label) for label in model.model_labels]
+    reconstruction = model.reconstruct(model.project(positions[frame - 1], labels))
+    np.testing.assert_allclose(co, reconstruction, atol=1e-5)
+    # 30 components of a ~9-driver face keep the capture to within sensor noise
+    assert np.abs(co - positions[frame - 1, index]).max() < 1e-3
+
+
+def test_bake_unedited_gives_the_original(demo, run_op, model_ops, io_ops, tmp_path, core):
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    out = run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="baked")
+    assert out.finished, out
+    baked = bpy.data.collections["baked"]
+    assert io_ops.is_take(baked) and bpy.context.scene.orthoface.take == coll.name
+    original, result = io_ops.collection_to_take(coll), io_ops.collection_to_take(baked)
+    assert result.labels == original.labels and result.rate == original.rate
+    assert np.abs(result.positions - original.positions).max() <= TOL
+    # region assignments carry over; the exporter accepts the baked take
+    assert [m.get("orthoface_region") for m in io_ops.take_markers(baked)] == \
+        [m.get("orthoface_region") for m in io_ops.take_markers(coll)]
+    path = tmp_path / "baked.csv"
+    assert run_op(bpy.ops.export_anim.facial_mocap, filepath=str(path), take="baked").finished
+    exported = core.mocap.read(str(path))
+    assert np.abs(exported.positions - original.positions).max() <= TOL
+
+
+def test_bake_edited_weights_moves_only_the_edit(demo, run_op, model_ops, io_ops, blend_data):
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    key = obj.data.shape_keys
+    name = "jaw.1"
+    k = model.names.index(name)
+    fc = blend_data.find_fcurve(key, f'key_blocks["{name}"].value')
+    frames, values = blend_data.read_fcurve_keys(fc)
+    blend_data.write_keys(fc, frames, values + 1.0)                  # +1 σ on the whole take
+    assert run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="edited").finished
+    labels, before = blender_positions(io_ops, coll)
+    _, after = blender_positions(io_ops, bpy.data.collections["edited"])
+    expected = before.copy()
+    index = [labels.index(label) for label in model.model_labels]
+    expected[:, index] += (model.standard_deviations[k] * model.basis[k]).reshape(-1, 3)
+    assert np.abs(after - expected).max() <= TOL
+    moved = np.abs(after - before).max(axis=(0, 2)) > 1e-7
+    assert {labels[i] for i in np.flatnonzero(moved)} <= set(model.regions["jaw"])
+
+
+def test_save_reload_keeps_the_model(demo, run_op, model_ops, io_ops, tmp_path):
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    labels, positions = blender_positions(io_ops, coll)
+    frames = io_ops.take_sample_frames(coll)
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert "demo Model" not in bpy.data.objects
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects["demo Model"]
+    assert model_ops.is_model_object(obj)
+    reloaded = model_ops.get_model(obj)                              # no rebuild: decoded from the .blend
+    assert reloaded is not model and reloaded.names == model.names
+    np.testing.assert_array_equal(reloaded.basis, model.basis)
+    check_values_follow_projection(obj, reloaded, labels, positions, frames)
+    coll = bpy.data.collections["demo"]
+    assert run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="baked").finished
+    diff = io_ops.collection_to_take(bpy.data.collections["baked"]).positions - \
+        io_ops.collection_to_take(coll).positions
+    assert np.abs(diff).max() <= TOL
+
+
+def test_rebuild_replaces_cleanly(demo, run_op, model_ops, blend_data):
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    old_token = obj["orthoface_model_token"]
+    meshes, actions = len(bpy.data.meshes), len(bpy.data.actions)
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name, leaf_components=2)
+    assert out.finished, out
+    assert bpy.data.objects[f"{coll.name} Model"] == obj and obj["orthoface_model_token"] != old_token
+    model = model_ops.get_model(obj)
+    assert len(model.names) == 20
+    assert [b.name for b in obj.data.shape_keys.key_blocks] == ["Basis"] + model.names
+    assert len(bpy.data.meshes) == meshes and len(bpy.data.actions) == actions - 1   # old weights action gone
+    assert len(bpy.data.shape_keys) == 1
+    assert model_ops.PROJECTION_KEY not in obj                       # the old projection does not apply
+    out = run_op(bpy.ops.orthoface.bake_markers, model=obj.name)
+    assert not out.finished and "Project Take" in " ".join(out.messages("ERROR"))
+
+
+@pytest.mark.parametrize("layered", [True])
+def test_layered_action_on_key(demo, run_op, blend_data, layered):
+    """Blender 5.0: the Key datablock plays a slot of a layered action; the weights live in its channelbag."""
+    _, coll = demo
+    obj = build_and_project(run_op, coll)
+    key = obj.data.shape_keys
+    assert key.animation_data.action is not None
+    if blend_data.LAYERED_ACTIONS:
+        assert key.animation_data.action_slot is not None
+        assert blend_data.channelbag(key) is not None
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The shared AnimFace take
+
+def test_animface_pipeline(scene, run_op, model_ops, io_ops):
+    path = animface_path("JawMoCap.c3d")
+    assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(path)).finished
+    coll = bpy.data.collections["JawMoCap"]
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    assert len(model.model_labels) == 36 and len(model.names) == 30
+    labels, positions = blender_positions(io_ops, coll)
+    check_values_follow_projection(obj, model, labels, positions, io_ops.take_sample_frames(coll))
+    assert run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="baked").finished
+    diff = io_ops.collection_to_take(bpy.data.collections["baked"]).positions - \
+        io_ops.collection_to_take(coll).positions
+    assert np.abs(diff).max() <= TOL
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Bad input: a clear report and nothing changed
+
+def test_build_without_take_changes_nothing(demo, run_op):
+    before = full_state()
+    out = run_op(bpy.ops.orthoface.build_model, take="Nope")
+    assert not out.finished and "Nope" in " ".join(out.messages("ERROR"))
+    assert full_state() == before
+
+
+def test_build_unassigned_take_refused(scene, run_op, core, tmp_path):
+    _, coll = import_demo(run_op, core, tmp_path)
+    before = full_state()
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name)
+    assert not out.finished and "assigned to a region" in " ".join(out.messages("ERROR"))
+    assert full_state() == before
+
+
+def test_build_too_few_markers_in_a_region(demo, run_op, io_ops):
+    _, coll = demo
+    markers = [m for m in io_ops.take_markers(coll) if m.get("orthoface_region") == "jaw"]
+    for m in markers[1:]:
+        del m["orthoface_region"]
+    before = full_state()
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name, leaf_components=4)
+    message = " ".join(out.messages("ERROR"))
+    assert not out.finished and "jaw (1 marker)" in message
+    assert full_state() == before
+
+
+def test_build_gaps_refused_or_skipped(scene, run_op, core, tmp_path, model_ops, io_ops):
+    def with_gaps(take):
+        take.positions[10:15, 60] = np.nan                           # an upper-lip marker drops out
+        return take
+
+    take, coll = import_demo(run_op, core, tmp_path, transform=with_gaps)
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    before = full_state()
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name, skip_gaps=False)
+    assert not out.finished and "gaps" in " ".join(out.messages("ERROR"))
+    assert "5 of 120 frames" in " ".join(out.messages("ERROR"))
+    assert full_state() == before
+    out = run_op(bpy.ops.orthoface.build_model, take=coll.name, skip_gaps=True)
+    assert out.finished and "Skipped 5 of 120" in " ".join(out.messages("WARNING"))
+    obj = bpy.data.objects[f"{coll.name} Model"]
+    assert model_ops.get_model(obj).n_frames_fit == 115
+    # the gap frames get no weight keys and stay gaps when baked
+    assert run_op(bpy.ops.orthoface.project_take, take=coll.name, model=obj.name).finished
+    assert run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="baked").finished
+    baked = bpy.data.collections["baked"]
+    result = io_ops.collection_to_take(baked)
+    original = io_ops.collection_to_take(coll)
+    assert np.isnan(result.positions[10:15, 60]).all()
+    ok = ~np.isnan(original.positions)
+    assert np.abs(result.positions[ok] - original.positions[ok]).max() <= TOL
+
+
+def test_project_mismatched_labels_names_what_is_missing(demo, run_op, core, tmp_path):
+    _, coll = demo
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
+
+    def drop(take):
+        keep = [i for i, label in enumerate(take.labels) if label not in ("Jaw03", "LBrow02")]
+        return core.mocap.Take(labels=[take.labels[i] for i in keep], positions=take.positions[:, keep],
+                               rate=take.rate)
+
+    import_demo(run_op, core, tmp_path, name="short", transform=drop)
+    before = full_state()
+    out = run_op(bpy.ops.orthoface.project_take, take="short", model=f"{coll.name} Model")
+    message = " ".join(out.messages("ERROR"))
+    assert not out.finished and "LBrow02" in message and "Jaw03" in message
+    assert full_state() == before
+
+
+def test_bake_before_project_refused(demo, run_op):
+    _, coll = demo
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
+    before = full_state()
+    out = run_op(bpy.ops.orthoface.bake_markers)
+    assert not out.finished and "Project Take" in " ".join(out.messages("ERROR"))
+    assert full_state() == before
+
+
+def test_polls_explain(scene):
+    for op in (bpy.ops.orthoface.build_model, bpy.ops.orthoface.project_take, bpy.ops.orthoface.bake_markers):
+        assert not op.poll()
+        with pytest.raises(RuntimeError):
+            op()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Undo
+
+def test_operators_are_undoable(addon, model_ops):
+    for cls in model_ops.classes:
+        assert {'REGISTER', 'UNDO'} <= set(cls.bl_options)
+        assert cls.__doc__ and cls.__doc__.strip()
+
+
+def test_undo_build_and_project(demo, run_op):
+    """Undo needs a window manager with windows; headless bpy has none, so ed.undo cannot run there."""
+    if not bpy.ops.ed.undo.poll():
+        pytest.skip("undo is unavailable in headless bpy (no window): ed.undo.poll() is False")
+    _, coll = demo
+    before = full_state()
+    bpy.ops.ed.undo_push(message="before build")
+    build_and_project(run_op, coll)
+    bpy.ops.ed.undo()
+    bpy.ops.ed.undo()
+    assert full_state() == before
