@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-core test-blender demo bench validate clean
+.PHONY: setup test test-core test-blender demo bench validate wheels package clean
 
 setup: $(STAMP)
 
@@ -30,8 +30,26 @@ demo: setup
 bench: setup
 	$(PY) -m bench
 
+# Blender's own extension tool ships inside the bpy wheel and runs with plain Python.
+BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+
 validate: setup
-	$(PY) $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py validate .
+	$(PY) $(BLENDER_EXT) validate .
+
+# The wheels the manifest lists (Blender 4.2-5.0 run Python 3.11), fetched for every platform we ship.
+WHEEL_PLATFORMS := manylinux_2_28_x86_64 macosx_14_0_arm64 macosx_10_14_x86_64 win_amd64
+wheels: setup
+	mkdir -p wheels
+	$(PY) -m pip download --quiet --no-deps --dest wheels c3d==0.6.0
+	for platform in $(WHEEL_PLATFORMS); do \
+	  $(PY) -m pip download --quiet --no-deps --only-binary=:all: --python-version 3.11 --implementation cp \
+	    --platform $$platform --dest wheels scipy==1.17.1 || exit 1; \
+	done
+
+# One installable zip per platform in dist/ (Edit > Preferences > Get Extensions > Install from Disk).
+package: wheels validate
+	mkdir -p dist
+	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
 clean:
-	rm -rf $(VENV) .pytest_cache .hypothesis
+	rm -rf $(VENV) .pytest_cache .hypothesis build dist wheels
