@@ -1,0 +1,181 @@
+"""Draw every OrthoFace panel with a recording layout that checks each ``prop`` / ``operator`` / list call
+against Blender's RNA, so a typo in a property or operator name fails here (headless: no real UI)."""
+
+import sys
+
+import bpy
+import pytest
+
+
+class RecordingError(AssertionError):
+    pass
+
+
+class OperatorProps:
+    """What ``layout.operator`` returns: assignments are checked against the operator's properties."""
+
+    def __init__(self, idname):
+        category, name = idname.split(".")
+        op = getattr(getattr(bpy.ops, category), name)
+        try:
+            self.__dict__["_props"] = set(op.get_rna_type().properties.keys())
+        except KeyError as error:
+            raise RecordingError(f"unknown operator {idname!r}") from error
+        self.__dict__["_idname"] = idname
+
+    def __setattr__(self, name, value):
+        if name not in self._props:
+            raise RecordingError(f"operator {self._idname} has no property {name!r}")
+        self.__dict__[name] = value
+
+
+class RecordingLayout:
+    """Records calls; checks names. Sub-layouts share one log."""
+
+    def __init__(self, log=None):
+        self.__dict__["log"] = [] if log is None else log
+
+    def __setattr__(self, name, value):      # enabled, active, alert, alignment, use_property_split, ...
+        if name not in bpy.types.UILayout.bl_rna.properties:
+            raise RecordingError(f"UILayout has no attribute {name!r}")
+        self.__dict__[name] = value
+
+    def _sub(self, *args, **kwargs):
+        return RecordingLayout(self.log)
+
+    row = column = box = split = column_flow = grid_flow = _sub
+
+    @staticmethod
+    def _check(data, name):
+        if name not in data.bl_rna.properties:
+            raise RecordingError(f"{data.bl_rna.identifier} has no property {name!r}")
+
+    def prop(self, data, name, **kwargs):
+        self._check(data, name)
+        self.log.append(("prop", data.bl_rna.identifier, name))
+
+    def prop_search(self, data, name, search_data, search_name, **kwargs):
+        self._check(data, name)
+        self._check(search_data, search_name)
+        self.log.append(("prop_search", data.bl_rna.identifier, name))
+
+    def operator(self, idname, **kwargs):
+        self.log.append(("operator", idname))
+        return OperatorProps(idname)
+
+    def operator_menu_enum(self, idname, property, **kwargs):
+        props = OperatorProps(idname)
+        if property not in props._props:
+            raise RecordingError(f"operator {idname} has no property {property!r}")
+        self.log.append(("operator_menu_enum", idname, property))
+        return props
+
+    def template_list(self, list_type, list_id, data, name, active_data, active_name, **kwargs):
+        if not hasattr(bpy.types, list_type):
+            raise RecordingError(f"UIList {list_type!r} is not registered")
+        self._check(data, name)
+        self._check(active_data, active_name)
+        self.log.append(("template_list", list_type, name))
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def progress(self, factor=0.0, text="", **kwargs):
+        assert 0.0 <= factor <= 1.0
+        self.log.append(("progress", text))
+
+    def separator(self, **kwargs):
+        pass
+
+
+PANELS = ("VIEW3D_PT_orthoface", "VIEW3D_PT_orthoface_take", "VIEW3D_PT_orthoface_regions",
+          "VIEW3D_PT_orthoface_model", "VIEW3D_PT_orthoface_weights", "VIEW3D_PT_orthoface_output")
+
+
+class _Self:
+    def __init__(self, layout):
+        self.layout = layout
+
+
+def draw(panel_name):
+    cls = getattr(bpy.types, panel_name)
+    layout = RecordingLayout()
+    cls.draw(_Self(layout), bpy.context)
+    return layout.log
+
+
+@pytest.fixture
+def pipeline(scene, run_op, core, tmp_path):
+    take = core.synth.demo_take(seconds=1.0, rate=60.0)
+    path = tmp_path / "demo.c3d"
+    core.mocap.write(take, str(path))
+    assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(path)).finished
+    assert run_op(bpy.ops.orthoface.auto_regions).finished
+    assert run_op(bpy.ops.orthoface.build_model).finished
+    assert run_op(bpy.ops.orthoface.project_take).finished
+    assert run_op(bpy.ops.orthoface.bake_markers, name="baked").finished
+    return take
+
+
+def test_panels_registered_in_the_tab(addon):
+    for name in PANELS:
+        cls = getattr(bpy.types, name)
+        assert cls.bl_space_type == 'VIEW_3D' and cls.bl_region_type == 'UI' and cls.bl_category == "OrthoFace"
+    assert {getattr(bpy.types, n).bl_label for n in PANELS[1:]} == {"Take", "Regions", "Model", "Weights",
+                                                                     "Output"}
+
+
+@pytest.mark.parametrize("panel", PANELS)
+def test_panels_draw_in_an_empty_file(scene, panel):
+    draw(panel)
+
+
+@pytest.mark.parametrize("panel", PANELS)
+def test_panels_draw_with_a_model(pipeline, panel):
+    log = draw(panel)
+    assert log
+
+
+def test_panel_contents(pipeline):
+    regions = draw("VIEW3D_PT_orthoface_regions")
+    assert ("template_list", "ORTHOFACE_UL_regions", "region_items") in regions
+    model = draw("VIEW3D_PT_orthoface_model")
+    assert ("operator", "orthoface.build_model") in model
+    bars = [entry for entry in model if entry[0] == "progress"]
+    assert len(bars) == 3 + 10                        # whole/upper/lower face + 10 regions
+    weights = draw("VIEW3D_PT_orthoface_weights")
+    sliders = [entry for entry in weights if entry[:2] == ("prop", "ShapeKey")]
+    locks = [entry for entry in weights if entry[0] == "prop" and entry[2].startswith("lock_")]
+    assert len(sliders) == 30 and len(locks) == 10
+    output = draw("VIEW3D_PT_orthoface_output")
+    assert ("operator", "orthoface.bake_markers") in output and ("operator", "export_anim.facial_mocap") in output
+
+
+def test_region_list_draws_counts(pipeline, addon):
+    ui_list = bpy.types.ORTHOFACE_UL_regions
+    settings = bpy.context.scene.orthoface_face
+    layout = RecordingLayout()
+    jaw = next(item for item in settings.region_items if item.name == "jaw")
+    ui_list.draw_item(None, bpy.context, layout, settings, jaw, 0, settings, "region_index", 0)
+    assert ("label", "10") in layout.log and ("label", "Jaw") in layout.log
+
+
+def test_recorder_catches_typos(pipeline):
+    layout = RecordingLayout()
+    with pytest.raises(RecordingError):
+        layout.prop(bpy.context.scene.orthoface_face, "leaf_component")
+    with pytest.raises(RecordingError):
+        layout.operator("orthoface.build_modle")
+    with pytest.raises(RecordingError):
+        layout.operator("orthoface.build_model").leaf = 3
+
+
+def test_every_button_has_a_tooltip_and_a_poll_message(addon):
+    modules = [sys.modules[f"{addon.__name__}.operators.{name}"] for name in ("regions", "model")]
+    for module in modules:
+        for cls in module.classes:
+            assert (cls.__doc__ or "").strip(), cls
+            assert {'REGISTER', 'UNDO'} <= cls.bl_options, cls
+            if "poll" in cls.__dict__:
+                source = __import__("inspect").getsource(cls.poll)
+                assert "poll_message_set" in source, cls
