@@ -320,7 +320,10 @@ def keys_on_frames(fcurve, frames, tolerance: float = 1e-3) -> np.ndarray:
     key_frames, key_values = read_fcurve_keys(fcurve)
     if key_frames.size == 0 or frames.size == 0:
         return out
-    order = np.argsort(frames, kind="stable")
+    if frames.size > 1 and np.any(np.diff(frames) < 0):
+        order = np.argsort(frames, kind="stable")
+    else:
+        order = np.arange(frames.size)
     sorted_frames = frames[order]
     pos = np.clip(np.searchsorted(sorted_frames, key_frames), 0, frames.size - 1)
     before = np.clip(pos - 1, 0, frames.size - 1)

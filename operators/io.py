@@ -515,6 +515,13 @@ _UP_AXIS_ITEMS = (
 )
 
 
+def _is_selected(obj, context) -> bool:
+    try:
+        return obj.select_get(view_layer=context.view_layer)
+    except RuntimeError:          # not in this view layer (e.g. its collection is excluded)
+        return False
+
+
 def _object_mode_poll(cls, context) -> bool:
     if context.mode != 'OBJECT':
         cls.poll_message_set("Switch to Object Mode first")
@@ -638,7 +645,7 @@ class ORTHOFACE_OT_stabilize_head(bpy.types.Operator):
             if self.reference_frame >= frames.size:
                 raise OrthoFaceError(f"Reference sample {self.reference_frame} is past the take's "
                                      f"{frames.size} samples")
-            selected = [marker_label(obj) for obj in markers if obj.select_get()]
+            selected = [marker_label(obj) for obj in markers if _is_selected(obj, context)]
             reference = parse_labels(self.reference_markers) or default_reference(labels, selected)
             positions = read_take_positions(coll, markers, frames)
             motion = plan_stabilization(positions, labels, reference, self.reference_frame)
