@@ -1,0 +1,105 @@
+"""Shape-key benchmark: the face model's weights as F-curves, and a model build from a long take (headless Blender).
+
+Rows:
+* ``project: write 100,000 frames x 30 weights`` — ``blend_data.write_shape_key_values`` (the write half of
+  ``orthoface.project_take``: F-curves on the Key's layered action, groups, keys) — beside the bare
+  ``keyframe_points.add(n)`` + ``foreach_set("co")`` of the same keys on the same 30 F-curves, measured in the
+  same run. Target: <= 1.5 x.
+* ``project_take operator`` — end to end: read the 90 empties (bulk), project, write keys, store residuals.
+* ``key_block.keyframe_insert`` — per-key inserts on a sample, scaled to the same key count (the naive way).
+* ``build_model operator`` — 90 empties x 100,000 frames: bulk read of 27 M location keys + the chunked fit.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from bench.common import Row, best_time, print_table
+
+N_FRAMES = 100_000
+SAMPLE_FRAMES = 500           # keyframe_insert sample per shape key
+
+
+def _timed(fn):
+    start = time.perf_counter()
+    result = fn()
+    return time.perf_counter() - start, result
+
+
+def main():
+    from bench.bench_import import _blender
+
+    bpy, io, core = _blender()
+    addon = io.__name__.rsplit(".", 2)[0]
+    model_ops = sys.modules[f"{addon}.operators.model"]
+    blend_data = sys.modules[f"{addon}.operators.blend_data"]
+    bpy.ops.wm.read_homefile(use_empty=True)
+
+    # A 90-marker demo face, 100,000 frames (about 14 min at 120 Hz), as a take of empties.
+    take = core.synth.demo_take(seconds=N_FRAMES / 120.0, rate=120.0)
+    frames = np.arange(1, take.n_frames + 1, dtype=np.float64)
+    plan = io.ImportPlan(name="bench", take=take, positions=io.to_blender(take.positions, "Y"), frames=frames,
+                         frame_step=1.0, up_axis="Y", scale=1.0, scene_fps=(120, 1.0))
+    t_take, coll = _timed(lambda: io.build_take(bpy.context, plan))
+    bpy.ops.orthoface.auto_regions(take=coll.name)
+
+    rows = []
+    t_build, _ = _timed(lambda: bpy.ops.orthoface.build_model(take=coll.name))
+    obj = bpy.data.objects[f"{coll.name} Model"]
+    model = model_ops.get_model(obj)
+    rows.append(Row(f"build_model operator ({take.n_markers} empties x {take.n_frames:,} frames)", t_build,
+                    note=f"making the take's empties: {t_take:.1f} s"))
+
+    t_project, _ = _timed(lambda: bpy.ops.orthoface.project_take(take=coll.name, model=obj.name))
+    rows.append(Row(f"project_take operator ({take.n_frames:,} frames x {len(model.names)} weights)", t_project,
+                    note="read empties + project + keys + residuals"))
+
+    key = obj.data.shape_keys
+    labels = [io.marker_label(m) for m in io.take_markers(coll)]
+    positions = io.read_take_positions(coll)
+    values = model_ops.weight_value(model, model.project(positions, labels), to="value")
+    groups = [model_ops.component_region(n) for n in model.names]
+    paths = [blend_data.shape_key_data_path(n) for n in model.names]
+
+    def ours():
+        blend_data.write_shape_key_values(key, model.names, frames, values, groups)
+
+    co = np.empty((len(model.names), frames.size, 2), dtype=np.float32)
+    co[:, :, 0] = frames
+    co[:, :, 1] = values.T
+    fcurves = blend_data.fcurve_collection(key)
+
+    def baseline():
+        for k, path in enumerate(paths):
+            points = fcurves.find(path).keyframe_points
+            points.clear()
+            points.add(frames.size)
+            points.foreach_set("co", co[k].ravel())
+
+    t_ours = best_time(ours, repeat=3)
+    t_base = best_time(baseline, repeat=3)
+    n_keys = frames.size * len(model.names)
+    rows.append(Row(f"project: write {frames.size:,} frames x {len(model.names)} weights ({n_keys / 1e6:.1f} M keys)",
+                    t_ours, t_base, note="baseline: bare keyframe_points.add + foreach_set('co'); target <= 1.5"))
+
+    # Per-key keyframe_insert on a sample, on a fresh model object, scaled to the same key count.
+    bpy.ops.orthoface.build_model(take=coll.name, name="insert sample")
+    sample = bpy.data.objects["insert sample"]
+    blocks = [sample.data.shape_keys.key_blocks[n] for n in model.names]
+    start = time.perf_counter()
+    for f in range(SAMPLE_FRAMES):
+        for k, block in enumerate(blocks):
+            block.value = float(values[f, k])
+            block.keyframe_insert("value", frame=float(f + 1))
+    t_insert = (time.perf_counter() - start) * (frames.size / SAMPLE_FRAMES)
+    rows.append(Row("key_block.keyframe_insert, scaled to the same keys", t_insert, t_base,
+                    note=f"measured on {SAMPLE_FRAMES} frames x {len(blocks)} keys"))
+
+    print_table("Shape keys: weights as F-curves, model build", rows)
+
+
+if __name__ == "__main__":
+    main()
