@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-core test-blender demo bench validate wheels package clean
+.PHONY: setup test test-lts test-core test-blender demo bench validate wheels package clean
 
 setup: $(STAMP)
 
@@ -17,6 +17,18 @@ $(STAMP): requirements.txt
 
 test: setup
 	$(PY) -m pytest -q tests
+
+# The same Blender tests on Blender 4.2 LTS, in a venv of its own.
+LTS_VENV := .venv-lts
+LTS_STAMP := $(LTS_VENV)/.installed
+$(LTS_STAMP): requirements-lts.txt
+	test -x $(LTS_VENV)/bin/python || $(PYTHON) -m venv $(LTS_VENV)
+	$(LTS_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LTS_VENV)/bin/python -m pip install --quiet -r requirements-lts.txt
+	touch $(LTS_STAMP)
+
+test-lts: $(LTS_STAMP)
+	$(LTS_VENV)/bin/python -m pytest -q tests/blender
 
 test-core: setup
 	$(PY) -m pytest -q tests/core
@@ -52,4 +64,4 @@ package: wheels validate
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
 clean:
-	rm -rf $(VENV) .pytest_cache .hypothesis build dist wheels
+	rm -rf $(VENV) $(LTS_VENV) .pytest_cache .hypothesis build dist wheels
