@@ -68,7 +68,7 @@ def ensure_action(id_data, name: str | None = None, *, action=None):
     if anim_data.action is None:
         if action is None:
             action = bpy.data.actions.new(name or id_data.name)
-            if not LAYERED_ACTIONS and hasattr(action, "id_root"):
+            if not LAYERED_ACTIONS and "id_root" in action.bl_rna.properties:
                 action.id_root = id_data.id_type
         anim_data.action = action
     action = anim_data.action
