@@ -379,3 +379,27 @@ def test_undo_build_and_project(demo, run_op):
     bpy.ops.ed.undo()
     bpy.ops.ed.undo()
     assert full_state() == before
+
+
+def test_store_arrays_round_trip_edge_cases(scene, blend_data):
+    obj = bpy.data.objects.new("holder", None)
+    arrays = {"empty_f": np.zeros((4, 0, 3)), "empty_s": np.array([], dtype=str), "scalar": np.array(7),
+              "text": np.array("Y"), "flags": np.array([True, False]), "keys:with:colons": np.arange(6.0).reshape(2, 3)}
+    blend_data.store_arrays(obj, "test", arrays)
+    back = blend_data.load_arrays(obj, "test")
+    assert back["empty_f"].shape == (4, 0, 3) and back["empty_s"].shape == (0,)
+    assert int(back["scalar"]) == 7 and str(back["text"]) == "Y"
+    assert back["flags"].tolist() == [True, False]
+    np.testing.assert_array_equal(back["keys:with:colons"], arrays["keys:with:colons"])
+
+
+def test_locks_are_stored_per_model(demo, run_op, addon):
+    _, coll = demo
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name, name="A").finished
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name, name="B").finished
+    props = sys.modules[addon.__name__ + ".props"]
+    a, b = bpy.data.objects["A"], bpy.data.objects["B"]
+    a.orthoface_face.lock_jaw = True
+    a.orthoface_face.lock_left_eye = True
+    assert props.locked_regions(a) == ["left_eye", "jaw"] and props.locked_regions(b) == []
+    assert a.orthoface_face.method in ("hierarchical", "pinned", "conditional")
