@@ -140,16 +140,16 @@ _PREFIXES = {"Info: ": "INFO", "Warning: ": "WARNING", "Error: ": "ERROR"}
 
 @pytest.fixture
 def run_op(capfd):
-    """``run_op(bpy.ops.x.y, **props) -> OpResult``. Headless Blender prints an operator's reports
+    """``run_op(bpy.ops.x.y, ['INVOKE_DEFAULT',] **props) -> OpResult``. Headless Blender prints an operator's reports
     ("Info: ...", "Warning: ...") and raises RuntimeError("Error: ...") when it reports an ERROR; this
     collects both, so tests can assert on the report types without mocking anything."""
 
-    def run(op, **props):
+    def run(op, *args, **props):
         sys.stdout.flush()
         capfd.readouterr()
         error = None
         try:
-            result = op(**props)
+            result = op(*args, **props)
         except RuntimeError as exc:
             result, error = {'CANCELLED'}, str(exc)
         sys.stdout.flush()

@@ -508,3 +508,11 @@ def test_blend_data_shared_action_has_one_slot_per_object(scene, blend_data):
     # An object without animation reads as NaN, not as its static location.
     c = bpy.data.objects.new("c", None)
     assert np.isnan(blend_data.read_locations([c], [1, 2])).all()
+
+
+def test_drop_invoke_path_imports(scene, run_op, io_ops):
+    """A file dropped on the viewport invokes the operator with ``filepath`` set (the FileHandler path): the
+    options popup, which headless Blender runs straight through."""
+    out = run_op(bpy.ops.import_anim.facial_mocap, 'INVOKE_DEFAULT', filepath=str(animface_path(JAW)))
+    assert out.finished, out
+    assert len(markers_of(io_ops, "JawMoCap")) == 41
