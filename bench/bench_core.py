@@ -9,6 +9,7 @@ import numpy as np
 from bench.common import SHARED_DATA, Row, best_time, peak_memory_mb, print_table
 
 import core
+from core.evaluate import propagation_quality
 from core.model import OrthoBlendshapeModel
 from core.propagate import METHODS
 
@@ -114,38 +115,7 @@ def quality_on_real_takes(takes, regions, stabilise: bool):
     figures["rmse_whole_face_pca"] = np.sqrt(np.mean(np.concatenate(whole_err)))
 
     for lag_s in (0.5, 2.0):
-        lag = int(round(lag_s * takes[0].rate))
-        errors = {name: [] for name in ("none",) + METHODS}
-        fidelity = {name: [] for name in METHODS}
-        drift = {name: 0.0 for name in METHODS}
-        for test in tests:
-            x = test[:, index]
-            weights = model.project(x, model.model_labels)
-            start, target = np.arange(len(x) - lag), np.arange(lag, len(x))
-            for region in model.region_names:
-                rows = model.region_components[region]
-                others = np.setdiff1d(np.arange(len(model.model_labels)), model.region_columns[region][::3] // 3)
-                edited = weights[start].copy()
-                edited[:, rows] = weights[target][:, rows]
-                requested = edited[:, rows] - weights[start][:, rows]
-                errors["none"].append(np.sum((x[start] - x[target])[:, others] ** 2, axis=-1).ravel())
-                locked = ["jaw"] if region != "jaw" else ["forehead"]
-                locked_markers = model.region_columns[locked[0]][::3] // 3
-                for method in METHODS:
-                    result = model.propagate(weights[start], edited, method=method)
-                    moved = model.apply_edit(x[start], weights[start], result, labels=model.model_labels)
-                    errors[method].append(np.sum((moved - x[target])[:, others] ** 2, axis=-1).ravel())
-                    achieved = result[:, rows] - weights[start][:, rows]
-                    fidelity[method].append(np.sum(achieved * requested) / np.sum(requested ** 2))
-                    held = model.propagate(weights[start], edited, locked=locked, method=method)
-                    held_moved = model.apply_edit(x[start], weights[start], held, labels=model.model_labels)
-                    drift[method] = max(drift[method],
-                                        float(np.abs(held_moved[:, locked_markers] - x[start][:, locked_markers]).max()))
-        figures[lag_s] = {
-            "rmse": {name: float(np.sqrt(np.mean(np.concatenate(v)))) for name, v in errors.items()},
-            "fidelity": {name: float(np.mean(v)) for name, v in fidelity.items()},
-            "drift": drift,
-        }
+        figures[lag_s] = propagation_quality(model, tests, labels, int(round(lag_s * takes[0].rate)))
     return figures
 
 
@@ -154,8 +124,8 @@ def bench_quality() -> list[Row]:
     if takes is None:
         print("\n(quality benchmark skipped: ../shared/data/animface not found)")
         return []
-    from core.regions import REGION_NAMES  # noqa: F401
-    regions = _ANIMFACE_REGIONS
+    # The AnimFace layout as auto-assignment finds it (tests check it equals the data README's map).
+    regions = core.regions.auto_assign(takes[0].labels, np.nanmean(takes[0].positions, axis=0)).region_map()
     rows = []
     for stabilise in (False, True):
         label = "stabilised" if stabilise else "raw"
@@ -178,20 +148,6 @@ def bench_quality() -> list[Row]:
                                            f"{result['fidelity'][method]:.3f}; locked drift "
                                            f"{result['drift'][method] * 1e3:.1e} mm"))
     return rows
-
-
-_ANIMFACE_REGIONS = {
-    "forehead": ["ForeHead_M", "ForeHead_L", "ForeHead_R"],
-    "left_eyebrow": ["Leyebrow_M", "Leyebrow_Inside", "Leyebrow_Outside"],
-    "right_eyebrow": ["Reyebrow_M", "Reyebrow_Inside", "Reyebrow_Outside"],
-    "left_eye": ["Leye_Up", "Leye_Down", "Leye_Inside", "Leye_Outside"],
-    "right_eye": ["Reye_Up", "Reye_Down", "Reye_Inside", "Reye_Outside"],
-    "left_cheek": ["Lcheek_Up", "Lcheek_Down", "Lcheek_Outside"],
-    "right_cheek": ["Rcheek_up", "Rcheek_Down", "Rcheek_Outside"],
-    "upper_lip": ["Mouth_Up", "Mouth_UpL1", "Mouth_UpR1", "Mouth_Lend", "Mouth_Rend"],
-    "lower_lip": ["Mouth_Down", "Mouth_DownL", "Mouth_DownR"],
-    "jaw": ["Chin", "Chin_R1", "Chin_R2", "Chin_L1", "Chin_L2"],
-}
 
 
 def main():

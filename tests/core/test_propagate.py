@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 import core
+from core.evaluate import propagation_quality
 from core.model import OrthoBlendshapeModel
 from core.propagate import METHODS, visit_order
 from core.regions import REGION_NAMES
@@ -204,23 +205,11 @@ def test_default_method_predicts_best_on_held_out_real_frames(animface_regions):
     train = np.concatenate([t.positions[:n] for t, n in zip(takes, split)])
     model = OrthoBlendshapeModel.fit(train, takes[0].labels, animface_regions,
                                      take_starts=np.cumsum([0] + split[:-1]))
-    lag = 120
-    errors = {name: [] for name in ("none",) + METHODS}
-    for take, n in zip(takes, split):
-        test = take.positions[n:][:, model.marker_indices(take.labels)]
-        weights = model.project(test, labels=model.model_labels)
-        start, target = np.arange(len(test) - lag), np.arange(lag, len(test))
-        for region in model.region_names:
-            rows = model.region_components[region]
-            others = np.setdiff1d(np.arange(len(model.model_labels)), model.region_columns[region][::3] // 3)
-            edited = weights[start].copy()
-            edited[:, rows] = weights[target][:, rows]
-            errors["none"].append(np.mean(np.sum((test[start] - test[target])[:, others] ** 2, axis=-1)))
-            for method in METHODS:
-                result = model.propagate(weights[start], edited, method=method)
-                moved = model.apply_edit(test[start], weights[start], result, labels=model.model_labels)
-                errors[method].append(np.mean(np.sum((moved - test[target])[:, others] ** 2, axis=-1)))
-    rmse = {name: np.sqrt(np.mean(values)) for name, values in errors.items()}
+    tests = [t.positions[n:] for t, n in zip(takes, split)]
+    figures = propagation_quality(model, tests, takes[0].labels, lag=120)
+    rmse = figures["rmse"]
     default = core.propagate.DEFAULT_METHOD
     assert all(rmse[default] <= rmse[name] for name in rmse)
     assert rmse[default] < 0.9 * rmse["none"]
+    assert figures["fidelity"][default] == pytest.approx(1.0, abs=1e-12)
+    assert all(drift == 0.0 for drift in figures["drift"].values())
