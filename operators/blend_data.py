@@ -320,6 +320,8 @@ def keys_on_frames(fcurve, frames, tolerance: float = 1e-3) -> np.ndarray:
     key_frames, key_values = read_fcurve_keys(fcurve)
     if key_frames.size == 0 or frames.size == 0:
         return out
+    if key_frames.size == frames.size and np.all(np.abs(key_frames - frames) <= tolerance):
+        return key_values                       # the common case: one key on every frame
     if frames.size > 1 and np.any(np.diff(frames) < 0):
         order = np.argsort(frames, kind="stable")
     else:
