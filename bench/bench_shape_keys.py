@@ -60,7 +60,7 @@ def main():
     key = obj.data.shape_keys
     labels = [io.marker_label(m) for m in io.take_markers(coll)]
     positions = io.read_take_positions(coll)
-    values = model_ops.weight_value(model, model.project(positions, labels), to="value")
+    values = model.weights_to_values(model.project(positions, labels))
     groups = [model_ops.component_region(n) for n in model.names]
     paths = [blend_data.shape_key_data_path(n) for n in model.names]
 

@@ -20,6 +20,8 @@ from . import propagate as _propagate
 from .regions import REGION_NAMES, Hierarchy, default_hierarchy_for
 
 FORMAT_VERSION = 1
+# Smallest σ a component may have when weights are scaled to slider values (metres).
+MIN_SIGMA = 1e-12
 # Frames per block when accumulating the covariance: bounds the float64 working copy to ~70 MB at 90 markers.
 CHUNK_FRAMES = 32768
 
@@ -273,8 +275,18 @@ class OrthoBlendshapeModel:
 
     @property
     def standard_deviations(self) -> np.ndarray:
-        """σ of each weight in the training take: a shape key value of 1.0 is one σ."""
-        return np.sqrt(self.explained_variance)
+        """σ of each weight in the training take (floored at ``MIN_SIGMA``, so a component that never moved
+        still converts): a shape key value of 1.0 is one σ."""
+        return np.maximum(np.sqrt(self.explained_variance), MIN_SIGMA)
+
+    def weights_to_values(self, weights) -> np.ndarray:
+        """Shape-key slider values of ``weights``: weight / σ. With :meth:`values_to_weights`, the one place
+        the weight ↔ value scale is defined."""
+        return np.asarray(weights, dtype=np.float64) / self.standard_deviations
+
+    def values_to_weights(self, values) -> np.ndarray:
+        """Weights of shape-key slider ``values``: value · σ."""
+        return np.asarray(values, dtype=np.float64) * self.standard_deviations
 
     def marker_indices(self, labels: Sequence[str]) -> np.ndarray:
         """Indices into ``labels`` of the model's markers, in ``model_labels`` order; names what is missing."""

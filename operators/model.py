@@ -7,7 +7,7 @@ mean, triangulated by a Delaunay skin of the frontal projection, and shape keys 
 named exactly ``model.names`` (``"region.k"``). Key ``k`` holds ``mean + σ_k · basis_k``.
 
 **Weight ↔ value.** A shape-key value is the component's weight divided by σ_k (its standard deviation in the
-training take): slider 1.0 is one standard deviation. :func:`weight_value` is the one place that converts.
+training take): slider 1.0 is one standard deviation. ``OrthoBlendshapeModel.weights_to_values`` / ``values_to_weights`` are the one place that converts.
 Sliders span at least ±5 σ (wider, up to Blender's ±10 limit, when a projected take needs it).
 
 **Model storage.** ``model.to_dict()`` is stored as plain arrays in the object's ID property
@@ -33,8 +33,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty, StringProperty
 
-from ..core import mocap
-from ..core import regions as core_regions
+from ..core import mocap, skin
 from ..core.model import OrthoBlendshapeModel
 from . import blend_data, io
 from . import regions as regions_ops
@@ -49,7 +48,6 @@ LAST_BAKE_KEY = "orthoface_last_bake"
 
 SLIDER_RANGE = 5.0            # ± σ at least
 BLENDER_SLIDER_LIMIT = 10.0   # Blender's hard limit on slider_min / slider_max
-MIN_SIGMA = 1e-12
 
 _CACHE: dict[int, tuple[str, OrthoBlendshapeModel]] = {}
 
@@ -113,18 +111,6 @@ def forget_model(obj) -> None:
     _CACHE.pop(obj.session_uid, None)
 
 
-def weight_value(model, array, to: str = "value") -> np.ndarray:
-    """The one weight ↔ shape-key value conversion: ``to='value'`` gives weights / σ (slider 1.0 = one standard
-    deviation of the component in the training take), ``to='weight'`` gives values · σ."""
-    sigma = np.maximum(model.standard_deviations, MIN_SIGMA)
-    array = np.asarray(array, dtype=np.float64)
-    if to == "value":
-        return array / sigma
-    if to == "weight":
-        return array * sigma
-    raise ValueError(f"weight_value: to must be 'value' or 'weight', got {to!r}")
-
-
 def component_region(name: str) -> str:
     """'left_eye.2' -> 'left_eye'."""
     return name.rsplit(".", 1)[0]
@@ -137,36 +123,6 @@ def model_key(obj):
 
 # ----------------------------------------------------------------------------------------------------------
 # Geometry: the model mesh
-
-def frontal_triangles(points: np.ndarray, labels, up=regions_ops.BLENDER_UP,
-                      forward=regions_ops.BLENDER_FORWARD) -> np.ndarray:
-    """(T, 3) triangles of a Delaunay skin over the frontal projection of ``points`` (N, 3), wound to face
-    forward; long thin triangles across the open mouth or the hull are dropped."""
-    from scipy.spatial import Delaunay, QhullError
-
-    points = np.asarray(points, dtype=np.float64)
-    if points.shape[0] < 3:
-        return np.zeros((0, 3), dtype=np.int32)
-    hints = [core_regions.name_hint(label) for label in labels]
-    try:
-        left, upv, fwd = core_regions.face_frame(points, hints, up, forward)
-    except ValueError:
-        return np.zeros((0, 3), dtype=np.int32)
-    flat = np.stack([(points - points.mean(0)) @ left, (points - points.mean(0)) @ upv], axis=1)
-    try:
-        triangles = Delaunay(flat).simplices.astype(np.int32)
-    except (QhullError, ValueError):
-        return np.zeros((0, 3), dtype=np.int32)
-    a, b, c = (points[triangles[:, i]] for i in range(3))
-    longest = np.max(np.stack([np.linalg.norm(a - b, axis=1), np.linalg.norm(b - c, axis=1),
-                               np.linalg.norm(c - a, axis=1)]), axis=0)
-    keep = longest <= 3.0 * np.median(longest)
-    triangles = triangles[keep]
-    a, b, c = (points[triangles[:, i]] for i in range(3))
-    facing = np.cross(b - a, c - a) @ fwd
-    triangles[facing < 0] = triangles[facing < 0][:, [0, 2, 1]]
-    return triangles
-
 
 def slider_span(values) -> float:
     """Slider half-range covering ``values`` (at least ±5 σ, at most Blender's ±10)."""
@@ -207,12 +163,14 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
         raise ModelError(f"Take '{coll.name}' has gaps (missing markers) in {n_gaps} of {frames.size} frames, "
                          f"first at frame {frames[first]:g}; fill them or enable Skip Gap Frames")
     fit_positions = positions[~gaps] if n_gaps else positions
+    # Where skipped gap frames split the take, so motion statistics never bridge a gap.
+    take_starts = np.flatnonzero(np.diff(np.flatnonzero(~gaps)) > 1) + 1
     if fit_positions.shape[0] < 2:
         raise ModelError(f"Take '{coll.name}' has {fit_positions.shape[0]} frame(s) without gaps; a model needs "
                          f"at least 2")
     try:
         model = OrthoBlendshapeModel.fit(fit_positions, labels, by_region, leaf_components=leaf,
-                                         mid_components=mid, root_components=root)
+                                         mid_components=mid, root_components=root, take_starts=take_starts)
     except ValueError as error:
         raise ModelError(f"Cannot fit a model to '{coll.name}': {error}") from error
     return dict(take=coll, markers=markers, labels=labels, model=model, n_gaps=n_gaps, n_frames=frames.size,
@@ -222,7 +180,8 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
 def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, parent=None):
     """Create (or rebuild in place) the model object ``name`` for ``model``. Returns the object."""
     points = model.mean.reshape(-1, 3)
-    triangles = frontal_triangles(points, model.model_labels)
+    triangles = skin.frontal_triangles(points, model.model_labels, regions_ops.BLENDER_UP,
+                                       regions_ops.BLENDER_FORWARD)
     mesh = bpy.data.meshes.new(name)
     blend_data.set_mesh_geometry(mesh, points, triangles)
     obj = bpy.data.objects.get(name)
@@ -243,8 +202,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
     else:
         obj = bpy.data.objects.new(name, mesh)
         context.scene.collection.objects.link(obj)
-    sigma = np.maximum(model.standard_deviations, MIN_SIGMA)
-    coordinates = model.mean[None] + sigma[:, None] * model.basis
+    coordinates = model.mean[None] + model.standard_deviations[:, None] * model.basis
     blend_data.add_shape_keys(obj, model.names, coordinates.reshape(len(model.names), -1, 3),
                               slider_min=-SLIDER_RANGE, slider_max=SLIDER_RANGE)
     blend_data.store_arrays(obj, MODEL_KEY, model.to_dict())
@@ -353,8 +311,8 @@ def plan_projection(context, take_name: str, model_name: str) -> dict:
     valid = np.isfinite(weights).all(axis=1)
     if not valid.any():
         raise ModelError(f"Every frame of '{coll.name}' has a gap in the model's markers: nothing to project")
-    values = weight_value(model, weights, to="value")
-    written = weight_value(model, values.astype(np.float32).astype(np.float64), to="weight")
+    values = model.weights_to_values(weights)
+    written = model.values_to_weights(values.astype(np.float32).astype(np.float64))
     indices = model.marker_indices(labels)
     residual = positions[:, indices] - model.reconstruct(np.where(valid[:, None], written, 0.0))
     # A frame with a gap gets no keys; it keeps its original markers (the present ones) when baked.
@@ -451,7 +409,7 @@ def plan_bake(context, model_name: str, name: str) -> dict:
         raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
     frames = data["frames"]
     values = blend_data.read_shape_key_values(key, model.names, frames)
-    weights = weight_value(model, values, to="weight")
+    weights = model.values_to_weights(values)
     valid = data["valid"].astype(bool) & np.isfinite(weights).all(axis=1)
     model_positions = np.array(data["residual"], dtype=np.float64)      # gap frames: the original markers
     model_positions[valid] += model.reconstruct(weights[valid])

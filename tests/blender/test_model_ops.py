@@ -99,8 +99,8 @@ def test_build_model_object(demo, run_op, model_ops, io_ops, core):
         assert blocks[name].slider_min <= -4 and blocks[name].slider_max >= 4
     # slider 1.0 is one σ: the one conversion function
     w = np.arange(len(sigma), dtype=float)
-    np.testing.assert_allclose(model_ops.weight_value(model, w, to="value"), w / sigma)
-    np.testing.assert_allclose(model_ops.weight_value(model, model_ops.weight_value(model, w), to="weight"), w)
+    np.testing.assert_allclose(model.weights_to_values(w), w / sigma)
+    np.testing.assert_allclose(model.values_to_weights(model.weights_to_values(w)), w)
     assert "variance kept" in out.messages("INFO")[-1]
 
 

@@ -178,6 +178,14 @@ def test_save_load_and_dict_round_trip(tmp_path, demo, fitted):
     assert np.array_equal(again.basis, fitted.basis)
 
 
+def test_weight_value_scale(fitted):
+    weights = np.linspace(-0.01, 0.01, 30)
+    values = fitted.weights_to_values(weights)
+    assert np.allclose(values * fitted.standard_deviations, weights)
+    assert np.allclose(fitted.values_to_weights(values), weights)
+    assert np.allclose(fitted.weights_to_values(fitted.standard_deviations), 1.0)   # slider 1.0 is one σ
+
+
 def test_instance_fit_refits_in_place(demo):
     take, stable = demo
     model = OrthoBlendshapeModel()
