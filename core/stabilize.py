@@ -89,3 +89,29 @@ def apply_rigid_motion(positions, rotations, translations) -> np.ndarray:
     """Put rigid motion back: ``world[f] = positions[f] @ rotations[f].T + translations[f]``."""
     positions = np.asarray(positions, dtype=np.float64)
     return np.einsum("fmj,fij->fmi", positions, rotations) + np.asarray(translations)[:, None]
+
+
+def rotations_to_quaternions(rotations) -> np.ndarray:
+    """(F, 3, 3) rotation matrices → (F, 4) unit quaternions (w, x, y, z), each flipped into the hemisphere of the
+    previous frame's, so that per-component interpolation between keys (as Blender's F-curves do) never swings
+    the long way round. Rows of NaN stay NaN."""
+    from scipy.spatial.transform import Rotation   # bundled with the extension; import when used
+
+    rotations = np.asarray(rotations, dtype=np.float64)
+    quaternions = np.full((rotations.shape[0], 4), np.nan)
+    valid = np.isfinite(rotations).all(axis=(1, 2))
+    if valid.any():
+        xyzw = Rotation.from_matrix(rotations[valid]).as_quat()
+        wxyz = np.roll(xyzw, 1, axis=1)
+        agree = np.einsum("fi,fi->f", wxyz[1:], wxyz[:-1]) >= 0
+        wxyz *= np.concatenate([[1.0], np.cumprod(np.where(agree, 1.0, -1.0))])[:, None]
+        quaternions[valid] = wxyz
+    return quaternions
+
+
+def quaternions_to_rotations(quaternions) -> np.ndarray:
+    """(F, 4) quaternions (w, x, y, z; normalised here, as Blender does) → (F, 3, 3) rotation matrices."""
+    from scipy.spatial.transform import Rotation
+
+    wxyz = np.asarray(quaternions, dtype=np.float64)
+    return Rotation.from_quat(np.roll(wxyz, -1, axis=1)).as_matrix()

@@ -78,7 +78,7 @@ class OrthoFaceError(Exception):
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Pure helpers: axes, frames, quaternions
+# Pure helpers: axes and frames
 
 def to_blender(positions: np.ndarray, up_axis: str = "Y", scale: float = 1.0) -> np.ndarray:
     """File coordinates (..., 3) in metres -> Blender coordinates (see the module docstring)."""
@@ -102,62 +102,6 @@ def fps_for_rate(rate: float) -> tuple[int, float]:
 
 def sample_frames(frame_start: float, frame_step: float, n_frames: int) -> np.ndarray:
     return frame_start + frame_step * np.arange(n_frames, dtype=np.float64)
-
-
-def matrices_to_quaternions(rotations: np.ndarray) -> np.ndarray:
-    """(F, 3, 3) rotation matrices -> (F, 4) unit quaternions (w, x, y, z), signs made continuous over frames
-    so that Blender's per-component interpolation between keys does not swing the long way round.
-    Rows of NaN stay NaN."""
-    r = np.asarray(rotations, dtype=np.float64)
-    n = r.shape[0]
-    q = np.full((n, 4), np.nan)
-    ok = np.isfinite(r).all(axis=(1, 2))
-    m = r[ok]
-    # Shepperd: start from the largest of the four squared components, for accuracy.
-    diag = np.stack([m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2], m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    pick = np.argmax(diag, axis=1)
-    out = np.empty((m.shape[0], 4))
-    for case in range(4):
-        s = pick == case
-        if not np.any(s):
-            continue
-        a = m[s]
-        if case == 0:
-            t = np.sqrt(1.0 + a[:, 0, 0] + a[:, 1, 1] + a[:, 2, 2]) * 2
-            out[s] = np.stack([0.25 * t, (a[:, 2, 1] - a[:, 1, 2]) / t, (a[:, 0, 2] - a[:, 2, 0]) / t,
-                               (a[:, 1, 0] - a[:, 0, 1]) / t], axis=1)
-        elif case == 1:
-            t = np.sqrt(1.0 + a[:, 0, 0] - a[:, 1, 1] - a[:, 2, 2]) * 2
-            out[s] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / t, 0.25 * t, (a[:, 0, 1] + a[:, 1, 0]) / t,
-                               (a[:, 0, 2] + a[:, 2, 0]) / t], axis=1)
-        elif case == 2:
-            t = np.sqrt(1.0 + a[:, 1, 1] - a[:, 0, 0] - a[:, 2, 2]) * 2
-            out[s] = np.stack([(a[:, 0, 2] - a[:, 2, 0]) / t, (a[:, 0, 1] + a[:, 1, 0]) / t, 0.25 * t,
-                               (a[:, 1, 2] + a[:, 2, 1]) / t], axis=1)
-        else:
-            t = np.sqrt(1.0 + a[:, 2, 2] - a[:, 0, 0] - a[:, 1, 1]) * 2
-            out[s] = np.stack([(a[:, 1, 0] - a[:, 0, 1]) / t, (a[:, 0, 2] + a[:, 2, 0]) / t,
-                               (a[:, 1, 2] + a[:, 2, 1]) / t, 0.25 * t], axis=1)
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    # Continuity: flip each quaternion into the hemisphere of the previous valid one.
-    if out.shape[0] > 1:
-        dots = np.einsum("fi,fi->f", out[1:], out[:-1])
-        flips = np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
-        out *= flips[:, None]
-    q[ok] = out
-    return q
-
-
-def quaternions_to_matrices(q: np.ndarray) -> np.ndarray:
-    """(F, 4) quaternions (w, x, y, z; normalised here, as Blender does) -> (F, 3, 3) rotation matrices."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1),
-    ], axis=1)
 
 
 def parse_labels(text: str) -> list[str]:
@@ -249,7 +193,7 @@ def read_head_motion(head, frames) -> tuple[np.ndarray, np.ndarray]:
     quat = blend_data.read_locations([head], frames, data_path="rotation_quaternion", size=4, mode="keys")[:, 0]
     rotations = np.full((len(frames), 3, 3), np.nan)
     ok = np.isfinite(quat).all(axis=1)
-    rotations[ok] = quaternions_to_matrices(quat[ok])
+    rotations[ok] = stabilize.quaternions_to_rotations(quat[ok])
     return rotations, loc
 
 
@@ -416,7 +360,7 @@ def write_head(collection, frames: np.ndarray, motion: stabilize.RigidMotion, *,
     head.empty_display_size = HEAD_DISPLAY_SIZE * scale
     head.rotation_mode = 'QUATERNION'
     head[ROLE_KEY] = "head"
-    quats = matrices_to_quaternions(motion.rotations)
+    quats = stabilize.rotations_to_quaternions(motion.rotations)
     blend_data.write_locations([head], frames, motion.translations[:, None, :], action=action,
                                action_names=[head.name])
     blend_data.write_locations([head], frames, quats[:, None, :], action=action, action_names=[head.name],

@@ -353,15 +353,6 @@ def test_core_removes_known_rigid_motion(core):
     np.testing.assert_allclose(motion.translations, translations, atol=1e-9)
 
 
-def test_quaternion_conversion(io_ops):
-    rng = np.random.default_rng(1)
-    rotations = rodrigues(rng.normal(0, 1.5, (500, 3)))
-    q = io_ops.matrices_to_quaternions(rotations)
-    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(io_ops.quaternions_to_matrices(q), rotations, atol=1e-12)
-    assert np.all(np.einsum("fi,fi->f", q[1:], q[:-1]) >= 0)       # continuous signs
-
-
 @pytest.mark.parametrize("at_import", [False, True])
 def test_stabilise_head_in_blender(scene, run_op, core, io_ops, tmp_path, at_import):
     take, truth, rotations, translations, ref = _rigid_take(core)

@@ -5,7 +5,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.regions import guess_reference_markers
-from core.stabilize import apply_rigid_motion, remove_rigid_motion
+from core.stabilize import (apply_rigid_motion, quaternions_to_rotations, remove_rigid_motion,
+                            rotations_to_quaternions)
 from core.synth import demo_take
 
 
@@ -88,3 +89,17 @@ def test_guess_reference_markers_on_known_layouts():
     animface = ["ForeHead_M", "Leye_Up", "Eyebrow_Center", "NoseTop", "NoseHead", "NoseHead_L", "Chin"]
     assert guess_reference_markers(animface) == ["ForeHead_M", "Eyebrow_Center", "NoseTop", "NoseHead",
                                                  "NoseHead_L"]
+
+
+def test_quaternions_round_trip_with_continuous_signs():
+    rotations = Rotation.random(500, random_state=3).as_matrix()
+    rotations[7] = np.nan
+    quaternions = rotations_to_quaternions(rotations)
+    assert np.isnan(quaternions[7]).all()
+    valid = np.delete(np.arange(500), 7)
+    assert np.allclose(np.linalg.norm(quaternions[valid], axis=1), 1.0, atol=1e-12)
+    assert np.allclose(quaternions_to_rotations(quaternions[valid]), rotations[valid], atol=1e-12)
+    assert (np.einsum("fi,fi->f", quaternions[valid][1:], quaternions[valid][:-1]) >= 0).all()
+    # (w, x, y, z) order: a quarter turn about z.
+    quarter = Rotation.from_euler("z", 90, degrees=True).as_matrix()[None]
+    assert np.allclose(rotations_to_quaternions(quarter), [[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]])
