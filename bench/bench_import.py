@@ -15,39 +15,23 @@ the shared data, synthesises a smooth one.
 
 from __future__ import annotations
 
-import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-from bench.common import REPO_ROOT, SHARED_DATA, Row, print_table
+from bench.common import SHARED_DATA, Row, print_table
 
 N_MARKERS = 90
 N_FRAMES = 100_000
 SAMPLE_FRAMES = 2_000          # per-key keyframe_insert sample (one empty, 3 channels)
-REPO_NAME = "orthoface_dev"
-ADDON = f"bl_ext.{REPO_NAME}.orthoface"
 
 
 def _blender():
-    """Import bpy with a private user-resources folder and enable the add-on as an extension."""
-    if "bpy" not in sys.modules:
-        os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="orthoface_bench_user_"))
-    import bpy
-    import addon_utils
+    """bpy with the add-on enabled as an extension, its io operators module and its core."""
+    from bench.headless import addon_module, bpy, enable_addon
 
-    repos = bpy.context.preferences.extensions.repos
-    if not any(repo.module == REPO_NAME for repo in repos):
-        folder = Path(tempfile.mkdtemp(prefix="orthoface_bench_repo_"))
-        (folder / "orthoface").symlink_to(REPO_ROOT, target_is_directory=True)
-        repos.new(name=REPO_NAME, module=REPO_NAME, custom_directory=str(folder), source='USER')
-
-    def _raise(error):
-        raise error
-
-    addon_utils.enable(ADDON, default_set=True, handle_error=_raise)
-    return bpy, sys.modules[f"{ADDON}.operators.io"], sys.modules[f"{ADDON}.core"]
+    enable_addon()
+    return bpy, addon_module("operators.io"), addon_module("core")
 
 
 def _take(core, np):

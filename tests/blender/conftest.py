@@ -9,64 +9,13 @@ Fixtures: ``addon`` (the enabled add-on module; ``addon.core`` is its copy of co
 file per test, add-on still enabled), ``run_op`` (call an operator and collect its reports).
 """
 
-import os
 import sys
-import tempfile
-from pathlib import Path
 
-_RESOURCES = tempfile.mkdtemp(prefix="orthoface_blender_user_")
-os.environ["BLENDER_USER_RESOURCES"] = _RESOURCES
+import pytest
 
-import bpy  # noqa: E402  (must come after BLENDER_USER_RESOURCES)
-import addon_utils  # noqa: E402
-import pytest  # noqa: E402
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def _load_root_conftest():
-    """tests/conftest.py, whose module name ``conftest`` this file shadows for the tests in this folder."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("orthoface_tests_conftest", REPO_ROOT / "tests" / "conftest.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-#: ``animface_path(name)``: a shared AnimFace take, or skip (the one of tests/conftest.py).
-animface_path = _load_root_conftest().animface_path
-REPO_NAME = "orthoface_dev"
-ADDON_MODULE = f"bl_ext.{REPO_NAME}.orthoface"
-
-_repo_dir = Path(tempfile.mkdtemp(prefix="orthoface_ext_repo_"))
-(_repo_dir / "orthoface").symlink_to(REPO_ROOT, target_is_directory=True)
-
-
-def _raise(error):
-    raise error
-
-
-def ensure_repo():
-    repos = bpy.context.preferences.extensions.repos
-    if not any(repo.module == REPO_NAME for repo in repos):
-        repos.new(name=REPO_NAME, module=REPO_NAME, custom_directory=str(_repo_dir), source='USER')
-
-
-def enable_addon():
-    """Enable the add-on (raising on any error) and return its module."""
-    ensure_repo()
-    module = addon_utils.enable(ADDON_MODULE, default_set=True, handle_error=_raise)
-    if module is None:
-        raise RuntimeError(f"addon_utils.enable({ADDON_MODULE!r}) returned None")
-    return module
-
-
-def disable_addon():
-    addon_utils.disable(ADDON_MODULE, default_set=True, handle_error=_raise)
-
-
-def addon_enabled() -> bool:
-    return ADDON_MODULE in bpy.context.preferences.addons
+from bench.headless import (ADDON_MODULE, REPO_ROOT, addon_enabled, bpy, disable_addon,  # noqa: F401
+                            enable_addon)
+from testdata import animface_path  # noqa: F401  (re-exported for this folder's tests)
 
 
 @pytest.fixture(scope="session")
