@@ -1,59 +1,25 @@
 """OrthoFace property groups. Registered first, unregistered last (see ``__init__.py``).
 
-``Scene.orthoface`` (:class:`OrthoFaceSceneSettings`) holds the scene-wide settings. Take data itself is kept
-as plain custom properties on the take collection and its empties (see ``operators/io.py``), so a .blend stays
-readable without the add-on.
+* ``Scene.orthoface`` (:class:`OrthoFaceSceneSettings`): the active take and model, the build's component
+  counts and gap policy, and the region list the Regions panel shows (``region_items`` / ``region_index``).
+* ``Object.orthoface`` (:class:`OrthoFaceModelSettings`) on a model object: one lock per region (locked regions
+  are never changed by propagation) and the propagation method.
+
+Take data itself is kept as plain custom properties on the take collection and its empties (see
+``operators/io.py``), and a marker's region is the plain custom property ``obj["orthoface_region"]`` (see
+``operators/regions.py``), so a .blend stays readable without the add-on.
 """
 
 import bpy
-from bpy.props import PointerProperty, StringProperty
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
 
-
-class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
-    take: StringProperty(
-        name="Active Take",
-        description="Name of the take collection the OrthoFace tools work on (set by import)",
-        default="",
-    )
-
-
-classes = (
-    OrthoFaceSceneSettings,
-)
-
-_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
-
-
-def register():
-    _register_classes()
-    bpy.types.Scene.orthoface = PointerProperty(type=OrthoFaceSceneSettings)
-
-
-def unregister():
-    del bpy.types.Scene.orthoface
-    _unregister_classes()
-
-
-# ==========================================================================================================
-# Face model settings (regions, model build, weights panel). Own section: registered by wrapping the
-# register()/unregister() above, so the take settings are untouched.
-#
-# * ``Scene.orthoface_face`` (:class:`OrthoFaceFaceSettings`): the active model object, the build's component
-#   counts and gap policy, and the region list the Regions panel shows (``region_items`` / ``region_index``).
-# * ``Object.orthoface_face`` (:class:`OrthoFaceModelSettings`) on a model object: one lock per region (locked
-#   regions are never changed by propagation) and the propagation method.
-# The region of a marker is NOT a property here: it is the plain custom property ``obj["orthoface_region"]``
-# (see ``operators/regions.py``), so a .blend stays readable without the add-on.
-
-from bpy.props import BoolProperty, CollectionProperty, EnumProperty, IntProperty  # noqa: E402
-
-from .core.propagate import DEFAULT_METHOD as _DEFAULT_METHOD, METHODS as _METHODS  # noqa: E402
-from .core.regions import REGION_NAMES as _REGION_NAMES  # noqa: E402
+from .core.propagate import DEFAULT_METHOD as _DEFAULT_METHOD, METHODS as _METHODS
+from .core.regions import REGION_NAMES as _REGION_NAMES
 
 _METHOD_DESCRIPTIONS = {
     "hierarchical": "Walk the region hierarchy (Li & Deng, Figure 7): project the edit onto each node's PCA",
     "pinned": "Like hierarchical, but the edited regions keep exactly what you set",
-    "conditional": "The most likely other weights given the edited ones (Gaussian conditioning, ridge)",
+    "conditional": "The most likely change of the other weights given your edit (Gaussian conditioning on how regions move together); the default",
 }
 
 
@@ -76,7 +42,12 @@ class OrthoFaceRegionItem(bpy.types.PropertyGroup):
     """One row of the Regions list (``name`` is the region)."""
 
 
-class OrthoFaceFaceSettings(bpy.types.PropertyGroup):
+class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
+    take: StringProperty(
+        name="Active Take",
+        description="Name of the take collection the OrthoFace tools work on (set by import)",
+        default="",
+    )
     model: PointerProperty(name="Model", type=bpy.types.Object, poll=_is_model_object,
                            description="The OrthoFace blendshape model object the Weights and Output panels use")
     leaf_components: IntProperty(name="Per Region", default=3, min=1, max=30,
@@ -110,26 +81,23 @@ OrthoFaceModelSettings = type("OrthoFaceModelSettings", (bpy.types.PropertyGroup
 
 def locked_regions(obj) -> list[str]:
     """Regions locked on model object ``obj`` (for core.model.propagate's ``locked``)."""
-    settings = getattr(obj, "orthoface_face", None)
+    settings = getattr(obj, "orthoface", None)
     if settings is None:
         return []
     return [region for region in _REGION_NAMES if getattr(settings, f"lock_{region}", False)]
 
 
-face_classes = (OrthoFaceRegionItem, OrthoFaceFaceSettings, OrthoFaceModelSettings)
-_register_face, _unregister_face = bpy.utils.register_classes_factory(face_classes)
-_register_take_settings, _unregister_take_settings = register, unregister
+classes = (OrthoFaceRegionItem, OrthoFaceSceneSettings, OrthoFaceModelSettings)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 
-def register():  # noqa: F811 -- wraps the take settings' register above
-    _register_take_settings()
-    _register_face()
-    bpy.types.Scene.orthoface_face = PointerProperty(type=OrthoFaceFaceSettings)
-    bpy.types.Object.orthoface_face = PointerProperty(type=OrthoFaceModelSettings)
+def register():
+    _register_classes()
+    bpy.types.Scene.orthoface = PointerProperty(type=OrthoFaceSceneSettings)
+    bpy.types.Object.orthoface = PointerProperty(type=OrthoFaceModelSettings)
 
 
-def unregister():  # noqa: F811
-    del bpy.types.Object.orthoface_face
-    del bpy.types.Scene.orthoface_face
-    _unregister_face()
-    _unregister_take_settings()
+def unregister():
+    del bpy.types.Object.orthoface
+    del bpy.types.Scene.orthoface
+    _unregister_classes()

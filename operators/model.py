@@ -77,7 +77,7 @@ def find_model_object(context, name: str = ""):
         if not is_model_object(obj):
             raise ModelError(f"Object '{name}' is not an OrthoFace model (build one with Build Model)")
         return obj
-    settings = getattr(context.scene, "orthoface_face", None)
+    settings = getattr(context.scene, "orthoface", None)
     if settings is not None and is_model_object(settings.model):
         return settings.model
     if is_model_object(context.active_object):
@@ -212,7 +212,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
         obj.parent = parent
         obj.matrix_parent_inverse.identity()
     _CACHE[obj.session_uid] = (obj[TOKEN_KEY], model)
-    settings = getattr(context.scene, "orthoface_face", None)
+    settings = getattr(context.scene, "orthoface", None)
     if settings is not None:
         settings.model = obj
     return obj

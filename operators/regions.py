@@ -87,7 +87,7 @@ def region_counts(collection) -> dict[str, int]:
 
 def ensure_region_items(scene) -> None:
     """Fill the scene's region list (the Regions panel's UIList) if it is missing or stale."""
-    settings = getattr(scene, "orthoface_face", None)
+    settings = getattr(scene, "orthoface", None)
     if settings is None:
         return
     names = [item.name for item in settings.region_items]
@@ -269,7 +269,7 @@ class ORTHOFACE_OT_refresh_regions(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if getattr(context.scene, "orthoface_face", None) is None:
+        if getattr(context.scene, "orthoface", None) is None:
             cls.poll_message_set("OrthoFace scene settings are not registered")
             return False
         return True

@@ -84,7 +84,7 @@ class VIEW3D_PT_orthoface_regions(_OrthoFacePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        settings = getattr(context.scene, "orthoface_face", None)
+        settings = getattr(context.scene, "orthoface", None)
         if settings is None:
             return
         if len(settings.region_items) != len(REGION_NAMES):
@@ -105,7 +105,7 @@ class VIEW3D_PT_orthoface_model(_OrthoFacePanel, bpy.types.Panel):
 
     def draw(self, context):
         layout = self.layout
-        settings = getattr(context.scene, "orthoface_face", None)
+        settings = getattr(context.scene, "orthoface", None)
         if settings is None:
             return
         col = layout.column(align=True)
@@ -148,7 +148,7 @@ class VIEW3D_PT_orthoface_weights(_OrthoFacePanel, bpy.types.Panel):
         if model is None or key is None:
             layout.label(text="Build a model first", icon='INFO')
             return
-        locks = obj.orthoface_face
+        locks = obj.orthoface
         layout.prop(locks, "method")
         for region in model.region_names:
             box = layout.box()

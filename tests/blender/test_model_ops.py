@@ -79,7 +79,7 @@ def test_build_model_object(demo, run_op, model_ops, io_ops, core):
                  root_components=20)
     assert out.finished, out
     obj = bpy.data.objects[f"{coll.name} Model"]
-    assert model_ops.is_model_object(obj) and bpy.context.scene.orthoface_face.model == obj
+    assert model_ops.is_model_object(obj) and bpy.context.scene.orthoface.model == obj
     model = model_ops.get_model(obj)
     labels, positions = blender_positions(io_ops, coll)
     reference = core.model.OrthoBlendshapeModel.fit(positions, labels, take.regions)
@@ -399,7 +399,7 @@ def test_locks_are_stored_per_model(demo, run_op, addon):
     assert run_op(bpy.ops.orthoface.build_model, take=coll.name, name="B").finished
     props = sys.modules[addon.__name__ + ".props"]
     a, b = bpy.data.objects["A"], bpy.data.objects["B"]
-    a.orthoface_face.lock_jaw = True
-    a.orthoface_face.lock_left_eye = True
+    a.orthoface.lock_jaw = True
+    a.orthoface.lock_left_eye = True
     assert props.locked_regions(a) == ["left_eye", "jaw"] and props.locked_regions(b) == []
-    assert a.orthoface_face.method in ("hierarchical", "pinned", "conditional")
+    assert a.orthoface.method in ("hierarchical", "pinned", "conditional")

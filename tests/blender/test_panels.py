@@ -153,7 +153,7 @@ def test_panel_contents(pipeline):
 
 def test_region_list_draws_counts(pipeline, addon):
     ui_list = bpy.types.ORTHOFACE_UL_regions
-    settings = bpy.context.scene.orthoface_face
+    settings = bpy.context.scene.orthoface
     layout = RecordingLayout()
     jaw = next(item for item in settings.region_items if item.name == "jaw")
     ui_list.draw_item(None, bpy.context, layout, settings, jaw, 0, settings, "region_index", 0)
@@ -163,7 +163,7 @@ def test_region_list_draws_counts(pipeline, addon):
 def test_recorder_catches_typos(pipeline):
     layout = RecordingLayout()
     with pytest.raises(RecordingError):
-        layout.prop(bpy.context.scene.orthoface_face, "leaf_component")
+        layout.prop(bpy.context.scene.orthoface, "leaf_component")
     with pytest.raises(RecordingError):
         layout.operator("orthoface.build_modle")
     with pytest.raises(RecordingError):

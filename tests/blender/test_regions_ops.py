@@ -144,7 +144,7 @@ def test_assign_needs_a_selection(demo, run_op):
 def test_region_list_click_selects_markers(demo, run_op, io_ops, scene):
     take, coll = demo
     assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
-    settings = scene.orthoface_face
+    settings = scene.orthoface
     names = [item.name for item in settings.region_items]
     assert names == list(take.regions)
     settings.region_index = names.index("jaw")
