@@ -63,10 +63,13 @@ def _state():
         "classes": _registered_classes(),
         "types": sorted(name for name in OUR_CLASSES if hasattr(bpy.types, name)),
         "scene_prop": "orthoface" in bpy.types.Scene.bl_rna.properties,
+        "object_prop": "orthoface" in bpy.types.Object.bl_rna.properties,
         "menus": {menu: [f for f in _menu_funcs(menu) if f.__module__.startswith(ADDON_MODULE)] for menu in MENUS},
         "handlers": _handlers(),
         "operators": sorted(op for op in ("import_anim.facial_mocap", "export_anim.facial_mocap",
-                                          "orthoface.stabilize_head") if _op_exists(op)),
+                                          "orthoface.stabilize_head", "orthoface.build_model",
+                                          "orthoface.project_take", "orthoface.bake_markers",
+                                          "orthoface.auto_regions") if _op_exists(op)),
     }
 
 
@@ -95,7 +98,7 @@ def test_enabled_state(addon, scene):
     assert state["types"] == sorted(OUR_CLASSES[:4])
     assert state["scene_prop"]
     assert all(len(funcs) == 1 for funcs in state["menus"].values()), state["menus"]
-    assert len(state["operators"]) == 3
+    assert len(state["operators"]) == 7 and state["object_prop"]
     assert hasattr(scene, "orthoface") and scene.orthoface.take == ""
 
 
@@ -109,6 +112,7 @@ def test_submodules_register_in_order(addon):
 def test_disable_enable_twice_leaves_nothing(disabled):
     baseline = _state()
     assert baseline["classes"] == [] and baseline["types"] == [] and not baseline["scene_prop"]
+    assert not baseline["object_prop"]
     assert baseline["operators"] == []
     assert all(not funcs for funcs in baseline["menus"].values())
     for _ in range(2):
