@@ -12,6 +12,7 @@ SUBMODULES = (
     "operators.io",
     "operators.regions",
     "operators.model",
+    "operators.live",
     "ui.menus",
     "ui.panels",
 )

@@ -59,6 +59,9 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
     skip_gaps: BoolProperty(name="Skip Gap Frames", default=True,
                             description="Fit on the frames where every modelled marker is present (otherwise "
                                         "a take with gaps is refused)")
+    live_propagation: BoolProperty(name="Live Propagation", default=False,
+                                   description="Propagate as soon as a model's blendshape curves change (edits "
+                                               "of sliders or Graph Editor keys), honouring the region locks")
     region_items: CollectionProperty(type=OrthoFaceRegionItem)
     region_index: IntProperty(name="Region", default=-1, update=_region_index_changed,
                               description="Click a region to select its markers")

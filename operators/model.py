@@ -45,6 +45,9 @@ PROJECTION_KEY = "orthoface_projection"
 PROJECTION_TOKEN_KEY = "orthoface_projection_token"
 PROJECTION_TAKE_KEY = "orthoface_projection_take"
 LAST_BAKE_KEY = "orthoface_last_bake"
+# The weights as last written to the shape-key curves (frames, valid, weights): what propagation compares the
+# curves against to see what the animator changed. Kept apart from the (large) projection.
+SNAPSHOT_KEY = "orthoface_weights_snapshot"
 
 SLIDER_RANGE = 5.0            # ± σ at least
 BLENDER_SLIDER_LIMIT = 10.0   # Blender's hard limit on slider_min / slider_max
@@ -109,6 +112,11 @@ def get_model(obj) -> OrthoBlendshapeModel:
 
 def forget_model(obj) -> None:
     _CACHE.pop(obj.session_uid, None)
+
+
+def as_keyed(model, weights) -> np.ndarray:
+    """``weights`` as they read back from shape-key keys, which hold float32 slider values."""
+    return model.values_to_weights(model.weights_to_values(weights).astype(np.float32).astype(np.float64))
 
 
 def component_region(name: str) -> str:
@@ -195,7 +203,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
         if old_mesh.users == 0:
             bpy.data.meshes.remove(old_mesh)
         forget_model(obj)
-        for key in (PROJECTION_KEY, PROJECTION_TOKEN_KEY, PROJECTION_TAKE_KEY, LAST_BAKE_KEY):
+        for key in (PROJECTION_KEY, SNAPSHOT_KEY, PROJECTION_TOKEN_KEY, PROJECTION_TAKE_KEY, LAST_BAKE_KEY):
             if key in obj:
                 del obj[key]
         mesh.name = name
@@ -312,7 +320,7 @@ def plan_projection(context, take_name: str, model_name: str) -> dict:
     if not valid.any():
         raise ModelError(f"Every frame of '{coll.name}' has a gap in the model's markers: nothing to project")
     values = model.weights_to_values(weights)
-    written = model.values_to_weights(values.astype(np.float32).astype(np.float64))
+    written = as_keyed(model, weights)
     indices = model.marker_indices(labels)
     residual = positions[:, indices] - model.reconstruct(np.where(valid[:, None], written, 0.0))
     # A frame with a gap gets no keys; it keeps its original markers (the present ones) when baked.
@@ -321,7 +329,7 @@ def plan_projection(context, take_name: str, model_name: str) -> dict:
     extra_idx = [i for i, label in enumerate(labels) if label not in modelled]
     return dict(obj=obj, model=model, key=key, take=coll, labels=labels, frames=frames, values=values,
                 valid=valid, residual=residual, extra_labels=[labels[i] for i in extra_idx],
-                extra=positions[:, extra_idx])
+                extra=positions[:, extra_idx], written=written)
 
 
 def write_projection(plan: dict) -> None:
@@ -349,6 +357,8 @@ def write_projection(plan: dict) -> None:
         "scale": np.array(float(coll.get("orthoface_scale", 1.0))),
         "up_axis": np.array(str(coll.get("orthoface_up_axis", "Z"))),
     })
+    blend_data.store_arrays(obj, SNAPSHOT_KEY, {"frames": plan["frames"], "valid": plan["valid"],
+                                                "weights": np.where(plan["valid"][:, None], plan["written"], 0.0)})
     obj[PROJECTION_TOKEN_KEY] = str(obj[TOKEN_KEY])
     obj[PROJECTION_TAKE_KEY] = coll.name
 

@@ -150,6 +150,9 @@ class VIEW3D_PT_orthoface_weights(_OrthoFacePanel, bpy.types.Panel):
             return
         locks = obj.orthoface
         layout.prop(locks, "method")
+        row = layout.row(align=True)
+        row.prop(context.scene.orthoface, "live_propagation", toggle=True, icon='UV_SYNC_SELECT')
+        row.operator("orthoface.propagate_edits", icon='FORCE_HARMONIC')
         for region in model.region_names:
             box = layout.box()
             header = box.row()
