@@ -156,11 +156,18 @@ def take_markers(collection) -> list:
     return markers
 
 
+HEAD_TAKE_KEY = "orthoface_head_take"
+
+
 def take_head(collection):
-    """The take's head empty (made by stabilisation), or None."""
+    """The take's head empty (made by stabilisation), or None. A take baked from a stabilised one shares its
+    source's head (``collection[HEAD_TAKE_KEY]`` names the source), so its motion can be put back on export."""
     for obj in collection.objects:
         if obj.get(ROLE_KEY) == "head":
             return obj
+    source = bpy.data.collections.get(str(collection.get(HEAD_TAKE_KEY, "")))
+    if source is not None and source != collection:
+        return take_head(source)
     return None
 
 

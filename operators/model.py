@@ -476,6 +476,8 @@ class ORTHOFACE_OT_bake_markers(bpy.types.Operator):
             for marker in io.take_markers(coll):
                 regions_ops.set_marker_region(marker, regions.get(io.marker_label(marker), ""))
         coll["orthoface_baked_from"] = bake["obj"].name
+        if source is not None and io.take_head(source) is not None:
+            coll[io.HEAD_TAKE_KEY] = source.name      # in the source's stabilised frame: share its head motion
         bake["obj"][LAST_BAKE_KEY] = coll.name
         take = bake["plan"].take
         self.report({'INFO'}, f"Baked '{bake['obj'].name}' into take '{coll.name}': {take.n_markers} markers, "

@@ -175,6 +175,26 @@ def test_bake_unedited_gives_the_original(demo, run_op, model_ops, io_ops, tmp_p
     assert np.abs(exported.positions - original.positions).max() <= TOL
 
 
+def test_bake_of_a_stabilised_take_exports_with_its_head_motion(scene, run_op, core, io_ops, tmp_path):
+    take = core.synth.demo_take(seconds=2.0, rate=60.0)
+    path = tmp_path / "moving.c3d"
+    core.mocap.write(take, str(path))
+    assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(path), stabilize=True,
+                  reference_markers=",".join(take.reference_labels)).finished
+    coll = bpy.data.collections["moving"]
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    obj = build_and_project(run_op, coll)
+    assert run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="baked").finished
+    baked = bpy.data.collections["baked"]
+    assert io_ops.take_head(baked) == io_ops.take_head(coll) is not None
+    out = tmp_path / "baked.c3d"
+    assert run_op(bpy.ops.export_anim.facial_mocap, filepath=str(out), take="baked",
+                  restore_head_motion=True).finished
+    assert np.abs(core.mocap.read(str(out)).positions - take.positions).max() < 1e-5   # the original, world motion
+    refused = run_op(bpy.ops.orthoface.stabilize_head, take="baked")
+    assert not refused.finished and "already stabilised" in refused.messages("ERROR")[0]
+
+
 def test_bake_edited_weights_moves_only_the_edit(demo, run_op, model_ops, io_ops, blend_data):
     _, coll = demo
     obj = build_and_project(run_op, coll)
