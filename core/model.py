@@ -460,66 +460,57 @@ class OrthoBlendshapeModel:
             return cls.from_dict({key: data[key] for key in data.files})
 
 
+# Below this share of modelled coordinates, gathering them per block beats carrying the others through the
+# products.
+GATHER_BELOW = 0.75
+
+
+def _block_columns(positions: np.ndarray, marker_indices: np.ndarray) -> np.ndarray | None:
+    """The flat columns to gather from each block, or None to use every column (and pick the model's out of
+    the accumulated sums afterwards): gathering costs a copy per block, carrying a few extra columns costs less."""
+    n_all = positions.shape[1]
+    if np.array_equal(marker_indices, np.arange(n_all)) or marker_indices.size >= GATHER_BELOW * n_all:
+        return None
+    return _marker_columns(marker_indices)
+
+
 def _chunked_mean_covariance(positions: np.ndarray, marker_indices: np.ndarray, model_labels: list[str]):
     """Mean and covariance of the chosen markers' flat coordinates, accumulated over blocks of frames.
 
     Values are shifted by the first frame before squaring, so centimetre-scale offsets do not swamp
-    millimetre-scale motion in the sums.
+    millimetre-scale motion in the sums. The products use BLAS ``syrk`` (half the work of a general product).
     """
+    from scipy.linalg.blas import dsyrk
+
     n_frames = positions.shape[0]
     if n_frames == 0:
         raise ValueError("fit positions hold no frames")
-    n_dims = 3 * marker_indices.size
-    shift = positions[0, marker_indices].reshape(n_dims).astype(np.float64)
-    if np.isnan(shift).any():
+    gather = _block_columns(positions, marker_indices)
+    model_columns = _marker_columns(marker_indices)
+    flat = positions.reshape(n_frames, -1)
+    picked = model_columns if gather is None else np.arange(model_columns.size)
+    n_dims = flat.shape[1] if gather is None else gather.size
+    shift = np.zeros(n_dims)
+    shift[picked] = flat[0, model_columns]
+    if np.isnan(shift[picked]).any():
         _raise_nan(positions[:1], marker_indices, model_labels, 0)
+    shift = np.nan_to_num(shift)
     total = np.zeros(n_dims)
-    products = np.zeros((n_dims, n_dims))
-    whole = np.array_equal(marker_indices, np.arange(positions.shape[1]))
+    products = np.zeros((n_dims, n_dims), order="F")
     for start in range(0, n_frames, CHUNK_FRAMES):
-        block = positions[start:start + CHUNK_FRAMES]
-        block = block if whole else block[:, marker_indices]
-        block = np.subtract(block.reshape(-1, n_dims), shift, dtype=np.float64)   # one float64 pass
+        block = flat[start:start + CHUNK_FRAMES]
+        block = block if gather is None else block[:, gather]
+        block = np.subtract(block, shift, dtype=np.float64)                     # one float64 pass
         block_sum = block.sum(axis=0)
-        if np.isnan(block_sum).any():       # NaN anywhere poisons its column's sum: a cheap gap check
-            _raise_nan(block.reshape(-1, marker_indices.size, 3), np.arange(marker_indices.size), model_labels,
-                       start)
+        if np.isnan(block_sum[picked]).any():   # NaN anywhere poisons its column's sum: a cheap gap check
+            _raise_nan(positions[start:start + CHUNK_FRAMES], marker_indices, model_labels, start)
         total += block_sum
-        products += block.T @ block
+        products = dsyrk(1.0, block.T, beta=1.0, c=products, trans=0, lower=0, overwrite_c=1)
+    products = np.triu(products) + np.triu(products, 1).T
+    total, products, shift = total[picked], products[np.ix_(picked, picked)], shift[picked]
     centred_mean = total / n_frames
     covariance = (products - n_frames * np.outer(centred_mean, centred_mean)) / max(n_frames - 1, 1)
     return shift + centred_mean, (covariance + covariance.T) / 2
-
-
-# A frame-to-frame change this many times the take's median change is a cut between takes (or a marker swap),
-# not motion: it is left out of the change statistics.
-JUMP_FACTOR = 20.0
-
-
-def _weight_change_covariance(positions, marker_indices, basis, mean, take_starts) -> np.ndarray:
-    """Second moment of consecutive frames' weight changes, skipping take boundaries and jumps."""
-    n_frames = positions.shape[0]
-    starts = np.asarray(sorted(set(int(s) for s in take_starts)), dtype=int)
-    if starts.size and (starts.min() < 0 or starts.max() >= n_frames):
-        raise ValueError(f"take_starts must be frame indices in [0, {n_frames}), got {starts.tolist()}")
-    weights = np.empty((n_frames, basis.shape[0]))
-    n_dims = basis.shape[1]
-    for start in range(0, n_frames, CHUNK_FRAMES):
-        block = positions[start:start + CHUNK_FRAMES][:, marker_indices].reshape(-1, n_dims)
-        weights[start:start + CHUNK_FRAMES] = np.subtract(block, mean, dtype=np.float64) @ basis.T
-    changes = np.diff(weights, axis=0)
-    keep = np.ones(len(changes), bool)
-    keep[starts[starts > 0] - 1] = False                 # change i is frame i -> i+1
-    size = np.linalg.norm(changes, axis=1)
-    typical = np.median(size[keep]) if keep.any() else 0.0
-    if typical > 0:
-        keep &= size <= JUMP_FACTOR * typical
-    changes = changes[keep]
-    if len(changes) < basis.shape[0]:
-        # Too few changes to learn from (a handful of frames): fall back to the static covariance's shape.
-        centred = weights - weights.mean(axis=0)
-        return centred.T @ centred / max(n_frames - 1, 1)
-    return changes.T @ changes / len(changes)
 
 
 def _raise_nan(block, indices, labels, frame_offset):
@@ -529,6 +520,68 @@ def _raise_nan(block, indices, labels, frame_offset):
     raise ValueError(f"fit positions contain NaN (a gap): marker {labels[marker]!r} at frame "
                      f"{frame_offset + frame} (and {count - 1} other markers in that block); fill or drop gap "
                      f"frames before fitting")
+
+
+# A frame-to-frame change this many times the take's median change is a cut between takes (or a marker swap),
+# not motion: it is left out of the change statistics.
+JUMP_FACTOR = 20.0
+
+
+def _weight_change_covariance(positions, marker_indices, basis, mean, take_starts) -> np.ndarray:
+    """Second moment of consecutive frames' weight changes, skipping take boundaries and jumps.
+
+    One more pass over the frames in blocks, projecting each to weights (cheap: K is small) and carrying the
+    last frame across blocks. Jumps are only known once the median change is, so their (few) products are
+    taken back out at the end.
+    """
+    n_frames, n_components = positions.shape[0], basis.shape[0]
+    starts = np.asarray(sorted(set(int(s) for s in take_starts)), dtype=int)
+    if starts.size and (starts.min() < 0 or starts.max() >= n_frames):
+        raise ValueError(f"take_starts must be frame indices in [0, {n_frames}), got {starts.tolist()}")
+    n_dims = basis.shape[1]
+
+    model_columns = _marker_columns(marker_indices)
+    gather = _block_columns(positions, marker_indices)
+    flat_positions = positions.reshape(n_frames, -1)
+    if gather is None:
+        # Read the weights straight out of every column: zeros for the markers the model does not use.
+        projector = np.zeros((flat_positions.shape[1], n_components))
+        projector[model_columns] = basis.T
+        offset = basis @ mean
+        unmodelled = np.setdiff1d(np.arange(flat_positions.shape[1]), model_columns)
+
+    def weights_of(rows):
+        block = flat_positions[rows]
+        if gather is None and not (unmodelled.size and np.isnan(block[:, unmodelled]).any()):
+            return block @ projector - offset
+        return np.subtract(block[:, model_columns], mean, dtype=np.float64) @ basis.T
+
+    boundary = np.zeros(max(n_frames - 1, 0), bool)        # change i goes from frame i to frame i + 1
+    boundary[starts[starts > 0] - 1] = True
+    sizes = np.zeros(boundary.size)
+    products = np.zeros((n_components, n_components))
+    previous = np.zeros((0, n_components))
+    for start in range(0, n_frames, CHUNK_FRAMES):
+        weights = np.concatenate([previous, weights_of(slice(start, start + CHUNK_FRAMES))])
+        changes = np.diff(weights, axis=0)
+        first = start - len(previous)
+        kept = ~boundary[first:first + len(changes)]
+        sizes[first:first + len(changes)] = np.linalg.norm(changes, axis=1)
+        products += changes[kept].T @ changes[kept]
+        previous = weights[-1:]
+    usable = ~boundary
+    typical = np.median(sizes[usable]) if usable.any() else 0.0
+    jumps = np.flatnonzero(usable & (sizes > JUMP_FACTOR * typical)) if typical > 0 else np.zeros(0, int)
+    if jumps.size:
+        jump_changes = weights_of(jumps + 1) - weights_of(jumps)
+        products -= jump_changes.T @ jump_changes
+    n_used = int(usable.sum()) - jumps.size
+    if n_used < n_components:
+        # Too few changes to learn from (a handful of frames): fall back to the static covariance's shape.
+        weights = weights_of(slice(None))
+        centred = weights - weights.mean(axis=0)
+        return centred.T @ centred / max(n_frames - 1, 1)
+    return (products + products.T) / (2 * n_used)
 
 
 __all__ = ["OrthoBlendshapeModel"]

@@ -69,6 +69,22 @@ def test_weight_covariance_is_that_of_the_projected_take(demo, fitted):
     assert np.allclose(fitted.weight_covariance, np.cov(weights.T), atol=1e-14)
 
 
+@pytest.mark.parametrize("n_extra", [3, 200])        # few extra markers: carried along; many: gathered out
+def test_unmodelled_markers_do_not_change_the_fit_even_with_gaps(demo, n_extra):
+    take, stable = demo
+    rng = np.random.default_rng(7)
+    extra = rng.normal(0, 0.05, (len(stable), n_extra, 3))
+    extra[::5, 0] = np.nan                               # a reference marker with gaps, say
+    positions = np.concatenate([stable, extra], axis=1)
+    labels = take.labels + [f"extra{i}" for i in range(n_extra)]
+    with_extra = OrthoBlendshapeModel.fit(positions, labels, take.regions)
+    plain = OrthoBlendshapeModel.fit(stable, take.labels, take.regions)
+    assert np.allclose(with_extra.basis, plain.basis, atol=1e-9)
+    assert np.allclose(with_extra.mean, plain.mean, atol=1e-12)
+    assert np.allclose(with_extra.weight_change_covariance, plain.weight_change_covariance, rtol=1e-8)
+    assert np.isfinite(with_extra.weight_covariance).all()
+
+
 def test_weight_change_covariance_skips_take_boundaries_and_jumps(demo):
     take, stable = demo
     first, second = stable[:200], stable[300:480] + 0.01          # two takes; the second is offset 1 cm
