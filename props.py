@@ -42,6 +42,23 @@ class OrthoFaceRegionItem(bpy.types.PropertyGroup):
     """One row of the Regions list (``name`` is the region)."""
 
 
+def build_options() -> dict:
+    """The Build Model options, declared once: the operator's properties and the scene settings the Model panel
+    shows are both made from this."""
+    return {
+        "leaf_components": IntProperty(name="Per Region", default=3, min=1, max=30,
+                                       description="Blendshapes (PCA components) kept per region"),
+        "mid_components": IntProperty(name="Per Half", default=10, min=1, max=100,
+                                      description="Components of the upper-face and lower-face node PCAs "
+                                                  "(propagation)"),
+        "root_components": IntProperty(name="Whole Face", default=20, min=1, max=200,
+                                       description="Components of the whole-face node PCA (propagation)"),
+        "skip_gaps": BoolProperty(name="Skip Gap Frames", default=True,
+                                  description="Fit on the frames where every modelled marker is present "
+                                              "(otherwise a take with gaps is refused)"),
+    }
+
+
 class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
     take: StringProperty(
         name="Active Take",
@@ -50,15 +67,6 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
     )
     model: PointerProperty(name="Model", type=bpy.types.Object, poll=_is_model_object,
                            description="The OrthoFace blendshape model object the Weights and Output panels use")
-    leaf_components: IntProperty(name="Per Region", default=3, min=1, max=30,
-                                 description="Blendshapes (PCA components) kept per region")
-    mid_components: IntProperty(name="Per Half", default=10, min=1, max=100,
-                                description="Components of the upper-face and lower-face node PCAs (propagation)")
-    root_components: IntProperty(name="Whole Face", default=20, min=1, max=200,
-                                 description="Components of the whole-face node PCA (propagation)")
-    skip_gaps: BoolProperty(name="Skip Gap Frames", default=True,
-                            description="Fit on the frames where every modelled marker is present (otherwise "
-                                        "a take with gaps is refused)")
     live_propagation: BoolProperty(name="Live Propagation", default=False,
                                    description="Propagate as soon as a model's blendshape curves change (edits "
                                                "of sliders or Graph Editor keys), honouring the region locks")
@@ -66,6 +74,8 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
     region_index: IntProperty(name="Region", default=-1, update=_region_index_changed,
                               description="Click a region to select its markers")
 
+
+OrthoFaceSceneSettings.__annotations__.update(build_options())
 
 _MODEL_ANNOTATIONS = {
     f"lock_{region}": BoolProperty(name=f"Lock {region.replace('_', ' ').title()}", default=False,

@@ -473,7 +473,8 @@ def _is_selected(obj, context) -> bool:
         return False
 
 
-def _object_mode_poll(cls, context) -> bool:
+def object_mode_poll(cls, context) -> bool:
+    """Shared poll: our operators create and animate objects, which needs Object Mode."""
     if context.mode != 'OBJECT':
         cls.poll_message_set("Switch to Object Mode first")
         return False
@@ -508,7 +509,7 @@ class IMPORT_ANIM_OT_facial_mocap(bpy.types.Operator, ImportHelper):
 
     @classmethod
     def poll(cls, context):
-        return _object_mode_poll(cls, context)
+        return object_mode_poll(cls, context)
 
     def invoke(self, context, event):
         if self.properties.is_property_set("filepath") and hasattr(self, "invoke_popup"):
@@ -576,7 +577,7 @@ class ORTHOFACE_OT_stabilize_head(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not _object_mode_poll(cls, context):
+        if not object_mode_poll(cls, context):
             return False
         if not takes():
             cls.poll_message_set("Import a facial mocap take first")

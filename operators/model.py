@@ -31,10 +31,11 @@ import uuid
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, IntProperty, StringProperty
+from bpy.props import StringProperty
 
 from ..core import mocap, skin
 from ..core.model import OrthoBlendshapeModel
+from .. import props
 from . import blend_data, io
 from . import regions as regions_ops
 
@@ -226,13 +227,6 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
     return obj
 
 
-def _object_mode_poll(cls, context) -> bool:
-    if context.mode != 'OBJECT':
-        cls.poll_message_set("Switch to Object Mode first")
-        return False
-    return True
-
-
 def _variance_text(model) -> str:
     return ", ".join(f"{node} {100 * model.variance_retained[node]:.0f}%"
                      for node in ("upper_face", "lower_face", "whole_face") if node in model.variance_retained)
@@ -249,19 +243,11 @@ class ORTHOFACE_OT_build_model(bpy.types.Operator):
     name: StringProperty(name="Model Name", default="",
                          description="Name of the model object (empty: '<take> Model'); an existing model of "
                                      "that name is rebuilt in place")
-    leaf_components: IntProperty(name="Per Region", default=3, min=1, max=30,
-                                 description="Blendshapes (PCA components) kept per region")
-    mid_components: IntProperty(name="Per Half", default=10, min=1, max=100,
-                                description="Components of the upper/lower face node PCAs (for propagation)")
-    root_components: IntProperty(name="Whole Face", default=20, min=1, max=200,
-                                 description="Components of the whole-face node PCA (for propagation)")
-    skip_gaps: BoolProperty(name="Skip Gap Frames", default=True,
-                            description="Fit on the frames where every modelled marker is present; otherwise a "
-                                        "take with gaps is refused")
+    # leaf/mid/root_components and skip_gaps: props.build_options(), added below the class
 
     @classmethod
     def poll(cls, context):
-        if not _object_mode_poll(cls, context):
+        if not io.object_mode_poll(cls, context):
             return False
         if not io.takes():
             cls.poll_message_set("Import a facial mocap take first")
@@ -363,6 +349,9 @@ def write_projection(plan: dict) -> None:
     obj[PROJECTION_TAKE_KEY] = coll.name
 
 
+ORTHOFACE_OT_build_model.__annotations__.update(props.build_options())
+
+
 class ORTHOFACE_OT_project_take(bpy.types.Operator):
     """Project a take onto the model: key every blendshape's shape key on every frame (one F-curve per
     blendshape, grouped by region) and keep each frame's residual, so baking gives the take back"""
@@ -375,7 +364,7 @@ class ORTHOFACE_OT_project_take(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not _object_mode_poll(cls, context):
+        if not io.object_mode_poll(cls, context):
             return False
         if not model_objects():
             cls.poll_message_set("Build a model first")
@@ -452,7 +441,7 @@ class ORTHOFACE_OT_bake_markers(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not _object_mode_poll(cls, context):
+        if not io.object_mode_poll(cls, context):
             return False
         if not model_objects():
             cls.poll_message_set("Build a model and project a take first")

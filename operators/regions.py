@@ -159,8 +159,7 @@ class ORTHOFACE_OT_assign_region(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode first")
+        if not io.object_mode_poll(cls, context):
             return False
         if not _selected_markers(context):
             cls.poll_message_set("Select marker empties of a take first")
@@ -193,8 +192,7 @@ class ORTHOFACE_OT_auto_regions(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode first")
+        if not io.object_mode_poll(cls, context):
             return False
         if not io.takes():
             cls.poll_message_set("Import a facial mocap take first")
@@ -244,8 +242,7 @@ class ORTHOFACE_OT_select_region(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode first")
+        if not io.object_mode_poll(cls, context):
             return False
         if active_take(context) is None:
             cls.poll_message_set("There is no active take (import one, or make one active)")
