@@ -536,7 +536,8 @@ def shape_key_coordinates(block) -> np.ndarray:
 
 
 # Arrays in ID properties: id_data[key] = {name: {"kind": 'f'|'i'|'s'|'b', "shape": "d0,d1", "data": ...}}.
-# Floats are stored as float64 arrays, integers as int32, strings as a list of str; never pickle.
+# Floats are stored as float64 arrays (float32 ones as float32), integers as int32, strings as a list of str;
+# never pickle.
 
 def store_arrays(id_data, key: str, arrays) -> None:
     """Store a mapping of plain numpy arrays (numbers or strings, any shape) under ``id_data[key]``,
@@ -553,6 +554,8 @@ def store_arrays(id_data, key: str, arrays) -> None:
             if array.size and np.abs(array).max() >= 2 ** 31:
                 raise ValueError(f"store_arrays: integer array {name!r} does not fit in int32")
             group[name] = {"kind": "i", "shape": shape, "data": array.ravel().astype(np.int32)}
+        elif array.dtype == np.float32:
+            group[name] = {"kind": "f4", "shape": shape, "data": array.ravel()}     # half the .blend size
         elif array.dtype.kind == "f":
             group[name] = {"kind": "f", "shape": shape, "data": array.ravel().astype(np.float64)}
         else:
@@ -579,6 +582,8 @@ def load_arrays(id_data, key: str) -> dict[str, np.ndarray] | None:
             array = np.array([str(s) for s in data], dtype=str)
         elif kind == "f":
             array = np.array(data, dtype=np.float64) if len(data) else np.zeros(0)
+        elif kind == "f4":
+            array = np.array(data, dtype=np.float32) if len(data) else np.zeros(0, dtype=np.float32)
         elif kind == "i":
             array = np.array(data, dtype=np.int64) if len(data) else np.zeros(0, dtype=np.int64)
         else:

@@ -332,11 +332,13 @@ def write_projection(plan: dict) -> None:
         block.slider_min, block.slider_max = -span, span
     blend_data.store_arrays(obj, PROJECTION_KEY, {
         "frames": plan["frames"],
-        "residual": plan["residual"],
+        # float32: residuals are millimetres (and gap frames' markers metres), far inside float32's precision
+        # for the 1e-6 m round trip, at half the .blend size.
+        "residual": plan["residual"].astype(np.float32),
         "valid": plan["valid"],
         "labels": np.array(plan["labels"], dtype=str),
         "extra_labels": np.array(plan["extra_labels"] or [""], dtype=str)[:len(plan["extra_labels"])],
-        "extra": plan["extra"],
+        "extra": plan["extra"].astype(np.float32),
         "rate": np.array(float(coll.get("orthoface_rate", 0.0) or io.scene_rate(bpy.context.scene))),
         "first_frame": np.array(int(coll.get("orthoface_first_frame", 1))),
         "frame_step": np.array(float(coll.get("orthoface_frame_step", 1.0))),

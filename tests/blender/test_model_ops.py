@@ -411,6 +411,12 @@ def test_store_arrays_round_trip_edge_cases(scene, blend_data):
     assert int(back["scalar"]) == 7 and str(back["text"]) == "Y"
     assert back["flags"].tolist() == [True, False]
     np.testing.assert_array_equal(back["keys:with:colons"], arrays["keys:with:colons"])
+    single = np.linspace(0, 1, 12, dtype=np.float32).reshape(3, 4)
+    blend_data.store_arrays(obj, "single", {"f4": single, "f8": single.astype(np.float64) / 3})
+    back = blend_data.load_arrays(obj, "single")
+    assert back["f4"].dtype == np.float32 and obj["single"]["f4"]["data"].typecode == "f"
+    np.testing.assert_array_equal(back["f4"], single)
+    assert back["f8"].dtype == np.float64 and np.array_equal(back["f8"], single.astype(np.float64) / 3)
 
 
 def test_locks_are_stored_per_model(demo, run_op, addon):
