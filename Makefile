@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-lts test-core test-blender demo bench validate wheels package clean
+.PHONY: setup test test-lts test-package test-core test-blender demo bench validate wheels package clean
 
 setup: $(STAMP)
 
@@ -63,5 +63,19 @@ package: wheels validate
 	mkdir -p dist
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
+# The shipped zip installed into a Blender whose Python has neither scipy nor py-c3d, then the whole job run:
+# proves the bundled wheels carry the add-on.
+PKG_VENV := .venv-pkg
+PKG_ZIP := dist/orthoface-$(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)-linux_x64.zip
+$(PKG_VENV)/.installed: requirements.txt
+	test -x $(PKG_VENV)/bin/python || $(PYTHON) -m venv $(PKG_VENV)
+	$(PKG_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(PKG_VENV)/bin/python -m pip install --quiet $$(grep -E '^(bpy|pytest)==' requirements.txt)
+	touch $@
+
+test-package: package $(PKG_VENV)/.installed
+	ORTHOFACE_PACKAGE_ZIP=$(CURDIR)/$(PKG_ZIP) $(PKG_VENV)/bin/python -m pytest -q -p no:cacheprovider \
+	  --rootdir tests/package tests/package
+
 clean:
-	rm -rf $(VENV) $(LTS_VENV) .pytest_cache .hypothesis build dist wheels
+	rm -rf $(VENV) $(LTS_VENV) $(PKG_VENV) .pytest_cache .hypothesis build dist wheels
