@@ -103,25 +103,6 @@ def default_hierarchy_for(regions: Sequence[str]) -> dict[str, tuple[str, ...]]:
     return {node: pruned[node] for node in DEFAULT_HIERARCHY if node in pruned}
 
 
-# Markers that move with the skull, not with expressions: good references for head stabilisation.
-_REFERENCE_PATTERNS = (r"nose", r"bridge", r"nasion", r"eyebrow_?center", r"glabella", r"head_?(top|ref)",
-                       r"forehead", r"^ref", r"temple")
-
-
-def guess_reference_markers(labels: Sequence[str]) -> list[str]:
-    """Labels whose names suggest a rigid skull point (nose bridge and tip, forehead, temples), in label order.
-
-    Noses and the brow centre come first in priority; forehead markers are added too, as the AnimFace README
-    recommends, since three or more well spread points make the rigid fit well posed.
-    """
-    picked = []
-    for label in labels:
-        key = label.lower()
-        if any(re.search(pattern, key) for pattern in _REFERENCE_PATTERNS):
-            picked.append(label)
-    return picked
-
-
 # ==========================================================================================================
 # Automatic region assignment: name heuristics first, then geometry in a frontal face frame.
 # (Section owned by the model/regions operators; pure numpy, no bpy.)
@@ -200,6 +181,18 @@ def name_hint(label: str) -> dict:
     else:
         hint["region"] = family
     return hint
+
+
+def guess_reference_markers(labels: Sequence[str]) -> list[str]:
+    """Labels good for head stabilisation, in label order: those whose names say they move with the skull (nose,
+    bridge, temples, brow centre: what auto-assignment leaves out of every region), plus the forehead markers,
+    as the AnimFace README recommends, so that three or more well spread points make the rigid fit well posed."""
+    picked = []
+    for label in labels:
+        hint = name_hint(label)
+        if hint["reference"] or hint["family"] == "forehead":
+            picked.append(label)
+    return picked
 
 
 class AutoAssignment:

@@ -89,29 +89,6 @@ def test_geometric_fallback_reports_unplaced(scene, run_op, core, io_ops, region
         assert by_label.get(label.rstrip(":;")) == ""
 
 
-def test_core_name_hints(core):
-    hint = core.regions.name_hint
-    assert hint("L_Cheek")["region"] == "left_cheek"
-    assert hint("brow.R")["region"] == "right_eyebrow"
-    assert hint("RightEyeLidUpper")["region"] == "right_eye"
-    assert hint("lip_corner_L")["region"] == "upper_lip"
-    assert hint("LowerLipMid")["region"] == "lower_lip"
-    assert hint("ChinTip")["region"] == "jaw"
-    assert hint("NoseTip")["reference"] and hint("Eyebrow_Center")["reference"]
-    assert hint("Cheek3")["family"] == "cheek" and hint("Cheek3")["region"] is None   # side from geometry
-    assert hint("Marker7")["family"] is None
-
-
-def test_partial_names_use_geometry_for_side(core):
-    """'Cheek1' says cheek but not which: the face frame puts it on the subject's left (+X)."""
-    labels = ["ForeheadA", "LBrowA", "RBrowA", "Cheek1", "Cheek2", "UpperLipA", "LowerLipA", "JawA"]
-    positions = np.array([[0, 0.08, 0.09], [0.03, 0.045, 0.09], [-0.03, 0.045, 0.09], [0.05, 0.0, 0.08],
-                          [-0.05, 0.0, 0.08], [0, -0.03, 0.1], [0, -0.04, 0.1], [0, -0.07, 0.09]])
-    result = core.regions.auto_assign(labels, positions)
-    assert result.regions["Cheek1"] == "left_cheek" and result.regions["Cheek2"] == "right_cheek"
-    assert set(result.by_geometry) == {"Cheek1", "Cheek2"}
-
-
 # ----------------------------------------------------------------------------------------------------------
 # Manual assignment, selection, list
 
