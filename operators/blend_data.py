@@ -31,6 +31,8 @@ from typing import Iterable, Sequence
 import bpy
 import numpy as np
 
+from ..core import curves
+
 # ----------------------------------------------------------------------------------------------------------
 # Version compatibility
 
@@ -218,6 +220,13 @@ def _read_codes(points) -> np.ndarray:
     return buffer
 
 
+def _read_handles(points, attribute: str) -> np.ndarray:
+    """(N, 2) float64 ``handle_left`` or ``handle_right`` of keyframe ``points``, in bulk."""
+    buffer = np.empty(2 * len(points), dtype=np.float32)
+    points.foreach_get(attribute, buffer)
+    return buffer.reshape(-1, 2).astype(np.float64)
+
+
 def read_fcurve_keys(fcurve) -> tuple[np.ndarray, np.ndarray]:
     """``(frames, values)`` of all keys of ``fcurve`` (float64 arrays, in the curve's order), in bulk."""
     co = _read_co(fcurve.keyframe_points)
@@ -266,19 +275,23 @@ def write_fcurves(id_data, specs: Iterable[FCurveSpec], *, action_name: str | No
 def sample_fcurve(fcurve, frames, default: float = np.nan) -> np.ndarray:
     """Values of ``fcurve`` at ``frames`` (float64), computed in numpy from the keys read in bulk.
 
-    Exact for CONSTANT and LINEAR keys (and for any key sitting on a sampled frame), with Blender's constant
-    extrapolation before the first and after the last key. Segments that start with any other interpolation
-    (BEZIER, easing) fall back to ``fcurve.evaluate`` for the frames inside them: correct but one Python call
-    per frame. F-curve modifiers and NLA are ignored. A curve with no keys gives ``default``.
+    CONSTANT, LINEAR and BEZIER segments (what projection writes and what the Graph Editor makes) are evaluated
+    in numpy (:mod:`core.curves` for Bézier, as Blender does it), with Blender's constant extrapolation before the
+    first and after the last key. Segments with an easing interpolation (sine, bounce, ...) fall back to
+    ``fcurve.evaluate`` for the frames inside them. F-curve modifiers and NLA are ignored. A curve with no keys
+    gives ``default``.
     """
     frames = np.asarray(frames, dtype=np.float64).ravel()
-    key_frames, key_values = read_fcurve_keys(fcurve)
-    if key_frames.size == 0:
+    points = fcurve.keyframe_points
+    co = _read_co(points)
+    if co.shape[0] == 0:
         return np.full(frames.shape, default, dtype=np.float64)
     codes = read_fcurve_interpolation(fcurve)
-    if key_frames.size > 1 and np.any(np.diff(key_frames) < 0):
-        order = np.argsort(key_frames, kind="stable")
-        key_frames, key_values, codes = key_frames[order], key_values[order], codes[order]
+    right, left = _read_handles(points, "handle_right"), _read_handles(points, "handle_left")
+    if co.shape[0] > 1 and np.any(np.diff(co[:, 0]) < 0):
+        order = np.argsort(co[:, 0], kind="stable")
+        co, codes, right, left = co[order], codes[order], right[order], left[order]
+    key_frames, key_values = co[:, 0], co[:, 1]
     out = np.interp(frames, key_frames, key_values)
     # Segment of each sample: key k <= frame < key k+1 (clamped to the ends, which extrapolate as constant).
     seg = np.searchsorted(key_frames, frames, side="right") - 1
@@ -286,7 +299,13 @@ def sample_fcurve(fcurve, frames, default: float = np.nan) -> np.ndarray:
     seg_codes = np.where(inside, codes[np.clip(seg, 0, key_frames.size - 1)], _INTERPOLATION["LINEAR"])
     constant = inside & (seg_codes == _INTERPOLATION["CONSTANT"])
     out[constant] = key_values[seg[constant]]
-    other = inside & ~np.isin(seg_codes, list(_NO_HANDLES))
+    bezier = inside & (seg_codes == _INTERPOLATION["BEZIER"])
+    if np.any(bezier):
+        k = seg[bezier]
+        out[bezier] = curves.bezier_values(frames[bezier], key_frames[k], key_values[k], right[k, 0], right[k, 1],
+                                           left[k + 1, 0], left[k + 1, 1], key_frames[k + 1], key_values[k + 1])
+    # Easing curves (sine, bounce, elastic, ...) are rare in mocap edits: Blender evaluates those frames itself.
+    other = inside & ~np.isin(seg_codes, [*_NO_HANDLES, _INTERPOLATION["BEZIER"]])
     if np.any(other):
         on_key = np.isin(frames, key_frames)
         for i in np.flatnonzero(other & ~on_key):

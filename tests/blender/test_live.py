@@ -113,3 +113,31 @@ def test_live_mode_propagates_on_a_key_change(projected, run_op, blend_data):
     bpy.context.view_layer.update()
     assert live.last_live_message == ""
     bpy.context.scene.orthoface.live_propagation = False
+
+
+def test_sparse_bezier_control_keys_are_read_as_blender_evaluates_them(projected, run_op, blend_data):
+    """The animator replaces jaw.1's per-frame keys with three Bézier control keys: propagation sees the curve
+    Blender plays, and leaves those three keys as they are."""
+    model_ops = addon_module("operators.model")
+    obj = projected
+    model = model_ops.get_model(obj)
+    frames = np.arange(1, 121, dtype=float)
+    before = _curves(obj, blend_data, model.names, frames)
+    key = obj.data.shape_keys
+    fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path("jaw.1"))
+    controls = np.array([1.0, 60.0, 120.0])
+    codes = np.full(3, blend_data.interpolation_code("BEZIER"), dtype=np.uint8)
+    blend_data.write_keys(fcurve, controls, np.array([0.0, 3.0, 0.0]), codes, recalc_handles=True)
+    played = np.array([fcurve.evaluate(f) for f in frames])
+    out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
+    assert out.finished, out
+    after = _curves(obj, blend_data, model.names, frames)
+    np.testing.assert_allclose(after[:, 0 + model.region_components["jaw"][0]], played, atol=1e-5)
+    edited = before.copy()
+    edited[:, model.region_components["jaw"][0]] = played
+    sigma = model.standard_deviations
+    expected = model.propagate(model_ops.as_keyed(model, before * sigma), edited * sigma,
+                               method=obj.orthoface.method) / sigma
+    others = np.setdiff1d(np.arange(len(model.names)), model.region_components["jaw"])
+    np.testing.assert_allclose(after[:, others], expected[:, others], atol=1e-4)
+    assert len(fcurve.keyframe_points) == 3                        # the control keys are untouched

@@ -1,0 +1,48 @@
+"""Bézier F-curve segments in numpy."""
+
+import numpy as np
+from hypothesis import given, strategies as st
+
+from core.curves import bezier_values, corrected_handles
+
+
+def test_handles_on_the_chord_give_a_straight_line():
+    frames = np.linspace(2.0, 8.0, 25)
+    values = bezier_values(frames, 2.0, 1.0, 4.0, 2.0, 6.0, 3.0, 8.0, 4.0)
+    assert np.allclose(values, 1.0 + (frames - 2.0) / 2.0, atol=1e-12)
+
+
+def test_ends_and_flat_handles():
+    assert np.allclose(bezier_values([0.0, 10.0], 0.0, 1.0, 3.0, 1.0, 7.0, 5.0, 10.0, 5.0), [1.0, 5.0])
+    # Flat handles (ease in and out): the midpoint is halfway, the quarter point below the straight line.
+    mid, quarter = bezier_values([5.0, 2.5], 0.0, 0.0, 3.0, 0.0, 7.0, 1.0, 10.0, 1.0)
+    assert abs(mid - 0.5) < 1e-9 and quarter < 0.25
+
+
+def test_overlong_handles_are_scaled_back_to_the_segment():
+    x1, y1, x2, y2 = corrected_handles(0.0, 15.0, 3.0, -5.0, 4.0, 10.0, 0.0, 1.0)
+    assert np.allclose((x1, y1), (10.0, 2.0))          # span 15 > 10: scaled by 2/3 toward its own key
+    assert np.allclose((x2, y2), (0.0, 3.0))
+    unchanged = corrected_handles(0.0, 8.0, 1.0, 2.0, 2.0, 10.0, 0.0, 3.0)     # 8 + 8 > 10 is fine: each fits
+    assert np.allclose(unchanged, (8.0, 1.0, 2.0, 2.0))
+
+
+def test_x_never_runs_backwards_with_corrected_handles():
+    t = np.linspace(0, 1, 1001)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        x1, _, x2, _ = corrected_handles(0.0, rng.uniform(0, 30), 0.0, rng.uniform(-20, 10), 0.0, 10.0)
+        x = 3 * (1 - t) ** 2 * t * x1 + 3 * (1 - t) * t ** 2 * x2 + t ** 3 * 10.0
+        assert np.all(np.diff(x) >= -1e-12)
+
+
+@given(seed=st.integers(0, 10_000))
+def test_values_stay_within_the_control_polygon(seed):
+    rng = np.random.default_rng(seed)
+    x0, x3 = 0.0, rng.uniform(0.5, 20)
+    x1, x2 = rng.uniform(x0, x3 * 1.5), rng.uniform(-0.5 * x3, x3)
+    y = rng.normal(0, 1, 4)
+    frames = np.linspace(x0, x3, 50)
+    values = bezier_values(frames, x0, y[0], x1, y[1], x2, y[2], x3, y[3])
+    assert np.isfinite(values).all()
+    assert values.min() >= y.min() - 1e-9 and values.max() <= y.max() + 1e-9   # convex hull property
