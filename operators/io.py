@@ -481,6 +481,16 @@ def object_mode_poll(cls, context) -> bool:
     return True
 
 
+def take_poll(cls, context) -> bool:
+    """Shared poll of the operators that work on a take: Object Mode, and a take to work on."""
+    if not object_mode_poll(cls, context):
+        return False
+    if not takes():
+        cls.poll_message_set("Import a facial mocap take first")
+        return False
+    return True
+
+
 class IMPORT_ANIM_OT_facial_mocap(bpy.types.Operator, ImportHelper):
     """Import facial marker capture (.c3d, .trc, .csv) as animated empties in a new take collection"""
     bl_idname = "import_anim.facial_mocap"
@@ -577,12 +587,7 @@ class ORTHOFACE_OT_stabilize_head(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not object_mode_poll(cls, context):
-            return False
-        if not takes():
-            cls.poll_message_set("Import a facial mocap take first")
-            return False
-        return True
+        return take_poll(cls, context)
 
     def execute(self, context):
         try:

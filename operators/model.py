@@ -247,12 +247,7 @@ class ORTHOFACE_OT_build_model(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not io.object_mode_poll(cls, context):
-            return False
-        if not io.takes():
-            cls.poll_message_set("Import a facial mocap take first")
-            return False
-        return True
+        return io.take_poll(cls, context)
 
     def execute(self, context):
         try:
@@ -366,13 +361,10 @@ class ORTHOFACE_OT_project_take(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not io.object_mode_poll(cls, context):
+        if not io.take_poll(cls, context):
             return False
         if not model_objects():
             cls.poll_message_set("Build a model first")
-            return False
-        if not io.takes():
-            cls.poll_message_set("Import a facial mocap take first")
             return False
         return True
 

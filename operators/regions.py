@@ -192,12 +192,7 @@ class ORTHOFACE_OT_auto_regions(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not io.object_mode_poll(cls, context):
-            return False
-        if not io.takes():
-            cls.poll_message_set("Import a facial mocap take first")
-            return False
-        return True
+        return io.take_poll(cls, context)
 
     def execute(self, context):
         try:

@@ -170,12 +170,23 @@ def test_recorder_catches_typos(pipeline):
         layout.operator("orthoface.build_model").leaf = 3
 
 
-def test_every_button_has_a_tooltip_and_a_poll_message(addon):
-    modules = [sys.modules[f"{addon.__name__}.operators.{name}"] for name in ("regions", "model")]
+def test_every_button_has_a_tooltip_and_explains_a_failing_poll(scene, addon):
+    """In an empty file every operator that cannot run says why: Blender puts the poll message in the error."""
+    modules = [sys.modules[f"{addon.__name__}.operators.{name}"] for name in ("io", "regions", "model", "live")]
+    refused = 0
     for module in modules:
         for cls in module.classes:
             assert (cls.__doc__ or "").strip(), cls
-            assert {'REGISTER', 'UNDO'} <= cls.bl_options, cls
-            if "poll" in cls.__dict__:
-                source = __import__("inspect").getsource(cls.poll)
-                assert "poll_message_set" in source, cls
+            assert 'REGISTER' in cls.bl_options, cls
+            if not cls.bl_idname.startswith("export_anim."):      # export changes no data: nothing to undo
+                assert 'UNDO' in cls.bl_options, cls
+            category, name = cls.bl_idname.split(".")
+            operator = getattr(getattr(bpy.ops, category), name)
+            if operator.poll():
+                continue
+            refused += 1
+            with pytest.raises(RuntimeError) as error:
+                operator()
+            message = str(error.value).split(".poll()", 1)[1].strip()
+            assert message and "context is incorrect" not in message, (cls, message)
+    assert refused >= 8
