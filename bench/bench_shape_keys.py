@@ -8,6 +8,9 @@ Rows:
 * ``project_take operator`` — end to end: read the 90 empties (bulk), project, write keys, store residuals.
 * ``key_block.keyframe_insert`` — per-key inserts on a sample, scaled to the same key count (the naive way).
 * ``build_model operator`` — 90 empties x 100,000 frames: bulk read of 27 M location keys + the chunked fit.
+* ``propagate_edits`` — one region's curve edited on 120 frames, then the operator (read 30 curves, propagate,
+  rewrite the moved regions' curves, update the snapshot), on the 100,000-frame take and on a 7,200-frame one
+  (two minutes at 60 Hz), beside ``project_take``'s own key write of the same take: the cost of one live update.
 """
 
 from __future__ import annotations
@@ -97,6 +100,33 @@ def main():
     t_insert = (time.perf_counter() - start) * (frames.size / SAMPLE_FRAMES)
     rows.append(Row("key_block.keyframe_insert, scaled to the same keys", t_insert, t_base,
                     note=f"measured on {SAMPLE_FRAMES} frames x {len(blocks)} keys"))
+
+    live = sys.modules[f"{addon}.operators.live"]
+    for n_frames in (frames.size, 7_200):
+        if n_frames != frames.size:
+            short = io.ImportPlan(name="short", take=core.mocap.Take(take.labels, take.positions[:n_frames], 60.0),
+                                  positions=io.to_blender(take.positions[:n_frames], "Y"),
+                                  frames=frames[:n_frames], frame_step=1.0, up_axis="Y", scale=1.0,
+                                  scene_fps=(60, 1.0))
+            short_coll = io.build_take(bpy.context, short)
+            bpy.ops.orthoface.auto_regions(take=short_coll.name)
+            bpy.ops.orthoface.build_model(take=short_coll.name, name="short model")
+            target = bpy.data.objects["short model"]
+            bpy.ops.orthoface.project_take(take=short_coll.name, model=target.name)
+        else:
+            target = obj
+            bpy.ops.orthoface.project_take(take=coll.name, model=obj.name)
+        fcurve = blend_data.find_fcurve(target.data.shape_keys, blend_data.shape_key_data_path("jaw.1"))
+
+        def edit_and_propagate():
+            key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
+            key_values[100:220] += 0.5
+            blend_data.write_keys(fcurve, key_frames, key_values)
+            live.propagate_model_edits(target)
+
+        t_live = best_time(edit_and_propagate, repeat=3)
+        rows.append(Row(f"propagate_edits: jaw.1 edited on 120 frames, {n_frames:,}-frame take", t_live,
+                        note="read 30 curves, propagate, rewrite the moved regions' curves, store the snapshot"))
 
     print_table("Shape keys: weights as F-curves, model build", rows)
 

@@ -286,11 +286,13 @@ def sample_fcurve(fcurve, frames, default: float = np.nan) -> np.ndarray:
     co = _read_co(points)
     if co.shape[0] == 0:
         return np.full(frames.shape, default, dtype=np.float64)
+    if co.shape[0] == frames.size and np.array_equal(co[:, 0], frames):
+        return co[:, 1].copy()           # a key on every sampled frame (what projection writes): read as is
     codes = read_fcurve_interpolation(fcurve)
-    right, left = _read_handles(points, "handle_right"), _read_handles(points, "handle_left")
+    order = None
     if co.shape[0] > 1 and np.any(np.diff(co[:, 0]) < 0):
         order = np.argsort(co[:, 0], kind="stable")
-        co, codes, right, left = co[order], codes[order], right[order], left[order]
+        co, codes = co[order], codes[order]
     key_frames, key_values = co[:, 0], co[:, 1]
     out = np.interp(frames, key_frames, key_values)
     # Segment of each sample: key k <= frame < key k+1 (clamped to the ends, which extrapolate as constant).
@@ -301,6 +303,9 @@ def sample_fcurve(fcurve, frames, default: float = np.nan) -> np.ndarray:
     out[constant] = key_values[seg[constant]]
     bezier = inside & (seg_codes == _INTERPOLATION["BEZIER"])
     if np.any(bezier):
+        right, left = _read_handles(points, "handle_right"), _read_handles(points, "handle_left")
+        if order is not None:
+            right, left = right[order], left[order]
         k = seg[bezier]
         out[bezier] = curves.bezier_values(frames[bezier], key_frames[k], key_values[k], right[k, 0], right[k, 1],
                                            left[k + 1, 0], left[k + 1, 1], key_frames[k + 1], key_values[k + 1])

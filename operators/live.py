@@ -42,6 +42,12 @@ class PropagationResult:
                 f"({self.method}{locked})")
 
 
+def _regions_that_differ(model, a: np.ndarray, b: np.ndarray) -> list:
+    """Regions whose weights differ between (F, K) arrays ``a`` and ``b`` on any frame."""
+    differs = np.logical_or.reduceat((a != b).any(axis=0), model.region_starts)
+    return [region for region, flag in zip(model.region_names, differs) if flag]
+
+
 def propagate_model_edits(obj) -> PropagationResult:
     """Propagate what changed on model object ``obj``'s curves since the snapshot; raises ModelError, having
     changed nothing, when there is nothing to compare against or a locked region was edited."""
@@ -61,10 +67,8 @@ def propagate_model_edits(obj) -> PropagationResult:
         result = model.propagate(before, current, locked=locked, method=method)
     except ValueError as error:
         raise model_ops.ModelError(str(error)) from error
-    region_changed = lambda a, b: [r for r in model.region_names  # noqa: E731
-                                   if (a[:, model.region_components[r]] != b[:, model.region_components[r]]).any()]
-    edited = region_changed(before, current)
-    moved = region_changed(current, result)
+    edited = _regions_that_differ(model, before, current)
+    moved = _regions_that_differ(model, current, result)
     keyed = model_ops.as_keyed(model, result)
     if moved:
         columns = np.concatenate([model.region_components[r] for r in moved])
