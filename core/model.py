@@ -103,11 +103,14 @@ class OrthoBlendshapeModel:
       fit_labels         the labels given to ``fit`` (the default for ``project``)
       n_frames_fit       frames used to fit
       naturalness_threshold  99.9th percentile of the training frames' :meth:`naturalness` (None if unknown)
+      mean_weights       (K,) the training take's mean weights when ``mean`` is not its mean pose (a neutral
+                         pose set by :func:`core.neutral.recentred`), else None (zeros)
     """
 
     def __init__(self):
         self.names: list[str] | None = None
         self.naturalness_threshold: float | None = None
+        self.mean_weights: np.ndarray | None = None
         self._operator_cache: dict = {}
 
     # ----------------------------------------------------------------------------------------------- fitting
@@ -383,6 +386,8 @@ class OrthoBlendshapeModel:
         Compare with ``naturalness_threshold``. Directions the training take never moved in are left out (a
         pseudo-inverse), so a degenerate component cannot blow the distance up."""
         frames, single = self._check_weights(weights, "weights")
+        if self.mean_weights is not None:              # ``mean`` is a neutral pose, not the training mean
+            frames = frames - self.mean_weights
         whitening = self._operator_cache.get("whitening")
         if whitening is None:
             whitening = self._operator_cache["whitening"] = _whitening(self.weight_covariance)
@@ -418,6 +423,8 @@ class OrthoBlendshapeModel:
             data[f"node_basis:{node}"] = node_basis
         if self.naturalness_threshold is not None:
             data["naturalness_threshold"] = np.array(self.naturalness_threshold)
+        if self.mean_weights is not None:
+            data["mean_weights"] = self.mean_weights
         return data
 
     @classmethod
@@ -461,6 +468,8 @@ class OrthoBlendshapeModel:
                 if threshold.size != 1 or not threshold.item() >= 0:
                     raise ValueError(f"stored naturalness_threshold must be one number >= 0, got {threshold}")
                 model.naturalness_threshold = float(threshold.item())
+            if "mean_weights" in data:                    # optional: only a model with a neutral pose has it
+                model.mean_weights = np.asarray(data["mean_weights"], dtype=np.float64)
             model.hyperparameters = dict(zip(strings("hyperparameter_names"),
                                              np.asarray(data["hyperparameters"], dtype=float).ravel().tolist(),
                                              strict=True))

@@ -58,6 +58,7 @@ MEMBERS = {
 # Members a model may lack (saved before they existed): member -> (kinds, shape).
 OPTIONAL_MEMBERS = {
     "naturalness_threshold": ("f", ()),
+    "mean_weights": ("f", ("K",)),
 }
 NODE_BASIS_MEMBER = ("f", ("k", "D"))
 SYMBOLS = {"K": "components", "M": "modelled markers", "D": "coordinates (3 x markers)", "L": "fit labels",
