@@ -11,26 +11,39 @@ This module imports nothing from ``operators`` or ``ui``.
 """
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import (
+    BoolProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from . import schema
 from .core.propagate import DEFAULT_METHOD as _DEFAULT_METHOD
 from .core.propagate import METHODS as _METHODS
+from .core.regions import REGION_COLORS as _REGION_COLORS
 from .core.regions import REGION_NAMES as _REGION_NAMES
 
-# Trade-offs measured on the AnimFace takes (README, "Propagation methods"): held-out error against no
-# propagation at 0.5 s / 2 s lags, the share of your edit kept, and the largest free-weight move per σ of edit.
-_METHOD_DESCRIPTIONS = {
-    "hierarchical": "Li & Deng's Figure 7: project the edit onto each node's PCA. Keeps only about 40% of your "
-                    "edit; 3-4% better than no propagation on held-out AnimFace frames; gentlest (at most 0.5σ "
-                    "per σ of edit)",
-    "pinned": "Figure 7 with your edit kept exactly (regularised least squares at each node): 7-17% better than "
-              "no propagation on held-out AnimFace frames; at most 0.9σ per σ of edit",
-    "conditional": "Default. The most likely change of the other regions given your edit (Gaussian conditioning "
-                   "on how regions move together), edit kept exactly: 11-19% better than no propagation on "
-                   "held-out AnimFace frames, the best of the three; up to 2.4σ per σ of edit",
+#: What each propagation method is called in the UI, and its one-line tooltip. The measurements behind these
+#: (held-out error on the AnimFace takes, how much of the edit each keeps, how far it may move other regions)
+#: are in docs/method.md.
+METHOD_LABELS = {
+    "conditional": ("Learned (default)",
+                    "Moves the other regions as they moved together with yours in the captured take; your edit is "
+                    "kept exactly. The most accurate of the three"),
+    "pinned": ("Exact edit",
+               "The paper's hierarchy, with your edit kept exactly: moves the other regions less than Learned"),
+    "hierarchical": ("Paper (hierarchical)",
+                     "Li & Deng's original method: gentlest, but keeps only part of your edit"),
 }
 
+#: Edit Falloff's default (frames): a slider dragged on one frame blends into 12 frames either side. Measured on
+#: the AnimFace takes (60 Hz): a region's main blendshape stays half-correlated with itself over 17-90 frames
+#: (the jaw's fastest, 17-22), so 12 frames (0.2 s) is a movement's rise, shorter than any region's own motion.
+DEFAULT_EDIT_FALLOFF = 12
 
 def _is_model_object(self, obj) -> bool:
     return schema.is_model_object(obj)
@@ -43,10 +56,11 @@ def build_options() -> dict:
         "leaf_components": IntProperty(name="Per Region", default=3, min=1, max=30,
                                        description="Blendshapes (PCA components) kept per region"),
         "mid_components": IntProperty(name="Per Half", default=10, min=1, max=100,
-                                      description="Components of the upper-face and lower-face node PCAs "
-                                                  "(propagation)"),
+                                      description="Upper- and lower-face components; used only by the Exact "
+                                                  "edit and Paper propagation methods"),
         "root_components": IntProperty(name="Whole Face", default=20, min=1, max=200,
-                                       description="Components of the whole-face node PCA (propagation)"),
+                                       description="Whole-face components; used only by the Exact edit and "
+                                                   "Paper propagation methods"),
         "skip_gaps": BoolProperty(name="Skip Gap Frames", default=True,
                                   description="Fit on the frames where every modelled marker is present "
                                               "(otherwise a take with gaps is refused)"),
@@ -55,6 +69,12 @@ def build_options() -> dict:
 
 #: The build options' names, in the order the Model panel shows them.
 BUILD_OPTION_NAMES = tuple(build_options())
+#: The build options the default propagation method ignores: the Model panel shows them under Advanced.
+ADVANCED_BUILD_OPTIONS = ("mid_components", "root_components")
+
+
+def _region_color_getter(region: str):
+    return lambda self: _REGION_COLORS[region]
 
 
 class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
@@ -65,6 +85,12 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
     )
     model: PointerProperty(name="Model", type=bpy.types.Object, poll=_is_model_object,
                            description="The OrthoFace blendshape model object the Weights and Output panels use")
+    weights_filter: EnumProperty(
+        name="Show", default='ALL',
+        items=[('UPPER', "Upper", "Only the upper face's regions: forehead, brows, eyes"),
+               ('LOWER', "Lower", "Only the lower face's regions: cheeks, lips, jaw"),
+               ('ALL', "All", "Every region")],
+        description="Which regions' sliders the Weights panel shows")
     live_propagation: BoolProperty(name="Live Propagation", default=False,
                                    description="Whether live propagation is on (toggle it with the Live "
                                                "Propagation operator): edits of sliders or weight curves "
@@ -75,21 +101,28 @@ OrthoFaceSceneSettings.__annotations__.update(build_options())
 
 _MODEL_ANNOTATIONS = {
     f"lock_{region}": BoolProperty(name=f"Lock {region.replace('_', ' ').title()}", default=False,
-                                   description=f"Propagation never changes the {region.replace('_', ' ')} weights")
+                                   description=f"Propagation never changes the {region.replace('_', ' ')}; an "
+                                               f"edit you make to it is not propagated while it is locked")
     for region in _REGION_NAMES
 }
+_MODEL_ANNOTATIONS.update({
+    f"color_{region}": FloatVectorProperty(name=f"{region.replace('_', ' ').title()} Colour", size=4,
+                                           subtype='COLOR', get=_region_color_getter(region),
+                                           description=f"The colour of the {region.replace('_', ' ')} markers")
+    for region in _REGION_NAMES
+})
 _MODEL_ANNOTATIONS["method"] = EnumProperty(
     name="Propagation", default=_DEFAULT_METHOD,
-    items=[(m, m.title(), _METHOD_DESCRIPTIONS.get(m, m)) for m in _METHODS],
-    description="How an edit of some regions' weights spreads to the other regions")
+    items=[(m, *METHOD_LABELS[m]) for m in sorted(_METHODS, key=list(METHOD_LABELS).index)],
+    description="How an edit of some regions spreads to the other regions")
 _MODEL_ANNOTATIONS["strength"] = FloatProperty(
     name="Strength", default=1.0, min=0.0, max=1.0, subtype='FACTOR',
     description="How much of the propagated change the other (unlocked) regions receive; your edit itself is "
                 "always kept")
 _MODEL_ANNOTATIONS["edit_falloff"] = IntProperty(
-    name="Edit Falloff", default=0, min=0, max=240, subtype='TIME',
-    description="Frames over which an edit of per-frame keys blends smoothly into its neighbours, so one keyed "
-                "frame does not pop (0: only the frames you changed). Sparse control keys need none")
+    name="Edit Falloff", default=DEFAULT_EDIT_FALLOFF, min=0, max=240, subtype='TIME',
+    description="Frames either side over which a slider drag on one frame blends smoothly into its neighbours, "
+                "so it does not pop (0: only the frames you changed). Fitted control curves need none")
 
 _MODEL_ANNOTATIONS["curve_tolerance"] = FloatProperty(
     name="Tolerance (mm)", default=0.5, min=0.01, max=20.0, precision=2, step=5,

@@ -84,6 +84,10 @@ COMPARISON_STEP_KEY = PREFIX + "comparison_step"      # on the collection: the p
 # Catmull-Rom control curves (operators/curves.py): which regions are fitted, at what tolerance, key counts,
 # the dense backup action's name, and the projection token they belong to.
 CURVES_KEY = PREFIX + "curves"
+# On a model object: the frame whose captured pose is the model's rest (slider 0; operators/animator_tools.py).
+NEUTRAL_FRAME_KEY = PREFIX + "neutral_frame"
+# On a ghost of the original capture (operators/view_tools.py): the model object's name.
+GHOST_KEY = PREFIX + "ghost_of"
 # True once propagation wrote edited weights after the last Project Take (Project Take / Build Model then ask).
 EDITED_KEY = PREFIX + "weights_edited"
 # On a backup action of a model's weights (operators/backups.py): the model object's name, why and when it was kept.

@@ -16,6 +16,21 @@ REGION_NAMES = (
 UPPER_FACE = REGION_NAMES[:5]
 LOWER_FACE = REGION_NAMES[5:]
 
+#: Each region's colour (RGBA): its markers' object colour and the swatch beside its sliders.
+REGION_COLORS = {
+    "forehead": (0.95, 0.85, 0.25, 1.0),
+    "left_eyebrow": (0.95, 0.55, 0.10, 1.0),
+    "right_eyebrow": (0.80, 0.35, 0.05, 1.0),
+    "left_eye": (0.25, 0.65, 1.00, 1.0),
+    "right_eye": (0.10, 0.35, 0.90, 1.0),
+    "left_cheek": (0.45, 0.90, 0.35, 1.0),
+    "right_cheek": (0.15, 0.65, 0.20, 1.0),
+    "upper_lip": (1.00, 0.35, 0.55, 1.0),
+    "lower_lip": (0.80, 0.10, 0.30, 1.0),
+    "jaw": (0.65, 0.40, 0.95, 1.0),
+}
+UNASSIGNED_COLOR = (0.6, 0.6, 0.6, 1.0)
+
 DEFAULT_HIERARCHY: dict[str, tuple[str, ...]] = {
     "whole_face": ("upper_face", "lower_face"),
     "upper_face": UPPER_FACE,

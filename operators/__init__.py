@@ -23,6 +23,8 @@ MODULES = (
     "gapfill",
     "preview",
     "report",
+    "animator_tools",
+    "view_tools",
 )
 
 

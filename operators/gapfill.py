@@ -155,8 +155,31 @@ def _forget_fill(obj) -> None:
         del obj[schema.FILL_KEY]
 
 
+def restore_gaps(coll, markers, records) -> tuple[int, int]:
+    """Put back every filled marker's keys from before its first fill; returns (markers, samples removed)."""
+    filled = [(obj, record) for obj, record in zip(markers, records, strict=True) if record is not None]
+    info = schema.read_take_info(coll)
+    if any(_stale(record, info) for _, record in filled):
+        raise OrthoFaceError(f"Take '{coll.name}' was stabilised after its gaps were filled, so the keys from "
+                             "before the fill are in the other frame; run Fill Gaps again instead (it starts "
+                             "from the real gaps)")
+    for obj, record in filled:
+        _restore_keys(obj, record)
+        _forget_fill(obj)
+    return len(filled), sum(int(record["samples"].size) for _, record in filled)
+
+
+def report_restored(operator, coll, counts: tuple[int, int]) -> None:
+    n_markers, removed = counts
+    if not n_markers:
+        operator.report({'INFO'}, f"Take '{coll.name}' has no filled gaps to restore")
+    else:
+        operator.report({'INFO'}, f"Restored the keys of {n_markers} markers of '{coll.name}' from before the "
+                                  f"fill ({removed} filled samples removed)")
+
+
 # ----------------------------------------------------------------------------------------------------------
-# The operator
+# The operators
 
 class ORTHOFACE_OT_fill_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
     """Fill the take's marker gaps from the rest of the face; the filled keys are marked, so they can be
@@ -172,13 +195,22 @@ class ORTHOFACE_OT_fill_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator
     use_model: BoolProperty(name="Learn from the Model", default=False,
                             description="Face Statistics method: learn how markers move together from the scene's "
                                         "model (Build Model) instead of from this take")
-    restore: BoolProperty(name="Restore", default=False,
-                          description="Remove the filled keys: put back the keys as they were before the first "
-                                      "fill (and forget the fill)")
+    restore: BoolProperty(name="Restore", default=False, options={'HIDDEN', 'SKIP_SAVE'},
+                          description="For scripts: do what Restore Gaps does instead of filling")
 
     @classmethod
     def poll(cls, context):
         return take_poll(cls, context)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "method")
+        layout.prop(self, "max_gap")
+        layout.prop(self, "use_model")
 
     def run(self, context):
         coll = find_take(context, self.take)
@@ -189,21 +221,7 @@ class ORTHOFACE_OT_fill_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator
         return self._fill(context, coll, markers, records)
 
     def _restore(self, coll, markers, records):
-        filled = [(obj, record) for obj, record in zip(markers, records, strict=True) if record is not None]
-        if not filled:
-            self.report({'INFO'}, f"Take '{coll.name}' has no filled gaps to restore")
-            return {'FINISHED'}
-        info = schema.read_take_info(coll)
-        if any(_stale(record, info) for _, record in filled):
-            raise OrthoFaceError(f"Take '{coll.name}' was stabilised after its gaps were filled, so the keys from "
-                                 "before the fill are in the other frame; run Fill Gaps again instead (it starts "
-                                 "from the real gaps)")
-        for obj, record in filled:
-            _restore_keys(obj, record)
-            _forget_fill(obj)
-        removed = sum(int(record["samples"].size) for _, record in filled)
-        self.report({'INFO'}, f"Restored the keys of {len(filled)} markers of '{coll.name}' from before the "
-                              f"fill ({removed} filled samples removed)")
+        report_restored(self, coll, restore_gaps(coll, markers, records))
         return {'FINISHED'}
 
     def _fill(self, context, coll, markers, records):
@@ -305,6 +323,24 @@ class ORTHOFACE_OT_fill_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator
                                  f"Face Statistics is more accurate on long ones (or set Max Gap)")
 
 
-classes = (ORTHOFACE_OT_fill_gaps,)
+class ORTHOFACE_OT_restore_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
+    """Remove the keys Fill Gaps added: the take's gaps come back as they were before the first fill"""
+    bl_idname = "orthoface.restore_gaps"
+    bl_label = "Restore Gaps"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        return take_poll(cls, context)
+
+    def run(self, context):
+        coll = find_take(context, self.take)
+        markers = required_markers(coll)
+        records = [_fill_record(obj) for obj in markers]          # validated before anything is written
+        report_restored(self, coll, restore_gaps(coll, markers, records))
+        return {'FINISHED'}
+
+
+classes = (ORTHOFACE_OT_fill_gaps, ORTHOFACE_OT_restore_gaps)
 
 register, unregister = bpy.utils.register_classes_factory(classes)
