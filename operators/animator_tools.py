@@ -292,6 +292,22 @@ def _write_region(obj, model, region: str, frames, values) -> None:
 
 
 # ----------------------------------------------------------------------------------------------------------
+# What the sliders mean (for the Weights panel)
+
+_MEANINGS: dict[int, tuple[object, list, np.ndarray]] = {}
+
+
+def slider_labels(obj, model) -> tuple[list, np.ndarray]:
+    """(label per component, e.g. "Open", share 0-1 of its region's motion) of ``obj``'s ``model``, measured once
+    per stored model (:mod:`core.sliders`)."""
+    cached = _MEANINGS.get(obj.session_uid)
+    if cached is None or cached[0] is not model:
+        meaning = sliders.measure(model, axes.BLENDER_UP, axes.BLENDER_FORWARD)
+        cached = _MEANINGS[obj.session_uid] = (model, meaning.labels, sliders.variance_shares(model))
+    return cached[1], cached[2]
+
+
+# ----------------------------------------------------------------------------------------------------------
 # Operators
 
 def _region_items(self, context):

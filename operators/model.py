@@ -36,7 +36,7 @@ from bpy.app.handlers import persistent
 from bpy.props import StringProperty
 
 from .. import props, schema
-from ..core import axes, mocap, planning, skin, storage
+from ..core import axes, mocap, planning, skin, sliders, storage
 from ..core.model import OrthoBlendshapeModel
 from . import backups, blend_data
 from . import regions as regions_ops
@@ -219,6 +219,7 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
                                          mid_components=mid, root_components=root, take_starts=take_starts)
     except ValueError as error:
         raise ModelError(f"Cannot fit a model to '{coll.name}': {error}") from error
+    sliders.orient(model, axes.BLENDER_UP, axes.BLENDER_FORWARD)    # positive = open, raise, ... (core.sliders)
     return BuildPlan(take=coll, markers=markers, labels=labels, model=model, n_gaps=n_gaps,
                      n_frames=int(frames.size), unassigned=unassigned)
 

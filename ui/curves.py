@@ -5,7 +5,7 @@ import bpy
 
 from ..operators import base
 from ..operators import curves as curves_ops
-from .panels import _OrthoFacePanel
+from .panels import ORDER, _OrthoFacePanel
 
 
 class VIEW3D_PT_orthoface_curves(_OrthoFacePanel, bpy.types.Panel):
@@ -13,7 +13,7 @@ class VIEW3D_PT_orthoface_curves(_OrthoFacePanel, bpy.types.Panel):
     bl_idname = "VIEW3D_PT_orthoface_curves"
     bl_label = "Curves"
     bl_parent_id = "VIEW3D_PT_orthoface"
-    bl_options = {'DEFAULT_CLOSED'}
+    bl_order = ORDER["Curves"]
 
     def draw(self, context):
         layout = self.layout
@@ -32,8 +32,8 @@ class VIEW3D_PT_orthoface_curves(_OrthoFacePanel, bpy.types.Panel):
         selected.regions = 'SELECTED'
         selected.model = obj.name
         row = box.row(align=True)
-        row.operator("orthoface.fix_curves", text="Fix", icon='HANDLE_FREE').model = obj.name
-        row.operator("orthoface.bake_curves", text="Bake", icon='KEYFRAME').model = obj.name
+        row.operator("orthoface.fix_curves", text="Recalculate Handles", icon='HANDLE_FREE').model = obj.name
+        row.operator("orthoface.bake_curves", text="Bake to Per-Frame Keys", icon='KEYFRAME').model = obj.name
         record = curves_ops.curve_record(obj)
         if record.get("regions"):
             col = box.column(align=True)

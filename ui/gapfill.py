@@ -39,9 +39,7 @@ class VIEW3D_PT_orthoface_gaps(_OrthoFacePanel, bpy.types.Panel):
         op.take = take.name
         row.operator_menu_enum("orthoface.fill_gaps", "method", text="", icon='DOWNARROW_HLT')
         if counts.filled:
-            op = layout.operator("orthoface.fill_gaps", text="Restore Gaps", icon='LOOP_BACK')
-            op.take = take.name
-            op.restore = True
+            layout.operator("orthoface.restore_gaps", icon='LOOP_BACK').take = take.name
 
 
 classes = (VIEW3D_PT_orthoface_gaps,)

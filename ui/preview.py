@@ -5,7 +5,7 @@ import bpy
 from .. import schema
 from ..operators import base
 from ..operators import preview as preview_ops
-from .panels import _OrthoFacePanel
+from .panels import ORDER, _OrthoFacePanel
 
 
 class VIEW3D_PT_orthoface_preview(_OrthoFacePanel, bpy.types.Panel):
@@ -13,7 +13,7 @@ class VIEW3D_PT_orthoface_preview(_OrthoFacePanel, bpy.types.Panel):
     bl_idname = "VIEW3D_PT_orthoface_preview"
     bl_label = "Preview"
     bl_parent_id = "VIEW3D_PT_orthoface"
-    bl_options = {'DEFAULT_CLOSED'}
+    bl_order = ORDER["Preview"]
 
     def draw(self, context):
         layout = self.layout
@@ -37,6 +37,12 @@ class VIEW3D_PT_orthoface_preview(_OrthoFacePanel, bpy.types.Panel):
         for face in faces:
             box.label(text=f"{face.name}: {face.get(schema.FACE_ALIGNMENT_KEY, '')}", icon='CHECKMARK')
         box = layout.box()
+        row = box.row(align=True)
+        row.label(text="Original")
+        for display, icon in (('FACE', 'MOD_WIREFRAME'), ('POINTS', 'PARTICLE_POINT'), ('NONE', 'HIDE_ON')):
+            op = row.operator("orthoface.show_original", text="", icon=icon)
+            op.model, op.display = model_obj.name, display
+        box = layout.box()
         coll = preview_ops.comparison_collection(model_obj)
         row = box.row(align=True)
         shown = coll.get(schema.COMPARISON_ROLE_KEY, "") if coll is not None else ""
@@ -44,7 +50,7 @@ class VIEW3D_PT_orthoface_preview(_OrthoFacePanel, bpy.types.Panel):
             op = row.operator("orthoface.show_comparison", text=display.title(), icon=icon, depress=shown == display)
             op.model, op.display = model_obj.name, display
         if coll is not None:
-            box.operator("orthoface.hide_comparison", icon='HIDE_ON').model = model_obj.name
+            box.operator("orthoface.hide_comparison", text="Remove Comparison", icon='TRASH').model = model_obj.name
             op = box.operator("orthoface.render_preview", icon='RENDER_STILL')
             op.model = model_obj.name
 

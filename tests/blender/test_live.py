@@ -13,7 +13,9 @@ def projected(scene, run_op, core, take_data, tmp_path, schema):
     take = core.synth.demo_take(seconds=2.0, rate=60.0, seed=2)
     path = tmp_path / "demo.csv"
     core.mocap.write(take, str(path))
-    return import_and_project(run_op, path)[1]
+    obj = import_and_project(run_op, path)[1]
+    obj.orthoface.edit_falloff = 0          # these tests count the frames an edit changes: no falloff unless set
+    return obj
 
 
 @pytest.fixture
@@ -632,7 +634,7 @@ def test_panels_show_live_state_refusals_naturalness_and_backups(live, projected
     assert ("operator", "orthoface.live_propagation") in weights
     shown = [entry[2] for entry in weights if entry[:2] == ("prop", "OrthoFaceModelSettings")]
     assert {"method", "strength", "edit_falloff"} <= set(shown)
-    assert any(entry[0] == "progress" and entry[1].startswith("Naturalness") for entry in weights)
+    assert any(entry[0] == "progress" and entry[1].startswith("Unusual pose") for entry in weights)
     obj.orthoface.lock_jaw = True
     _edit(obj, blend_data, model, "jaw", FRAMES[10:12], 1.0)
     _update()
@@ -642,5 +644,4 @@ def test_panels_show_live_state_refusals_naturalness_and_backups(live, projected
     live.stop_live(bpy.context.scene)
     take = bpy.data.collections[obj[schema.MODEL_TAKE_KEY]]
     assert run_op(bpy.ops.orthoface.project_take, take=take.name, model=obj.name).finished
-    output = draw("VIEW3D_PT_orthoface_output")
-    assert ("operator", "orthoface.restore_weights_backup") in output
+    assert ("operator", "orthoface.restore_weights_backup") in draw("VIEW3D_PT_orthoface_model")
