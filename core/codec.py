@@ -83,7 +83,10 @@ def decode_array(name: str, entry: Mapping) -> np.ndarray:
                 raise CodecError(f"stored array {name!r} should hold a list of strings")
             array = np.array([str(s) for s in data], dtype=str)
         else:
-            array = np.asarray(data, dtype=_DTYPES[kind]).ravel() if len(data) else \
+            # A copy: np.asarray would view a Blender ID-property array's own memory (it has the buffer
+            # protocol), which is freed when the property is replaced, so a decoded array held across a
+            # store_arrays of the same key would read freed memory.
+            array = np.array(data, dtype=_DTYPES[kind]).ravel() if len(data) else \
                 np.zeros(0, dtype=_DTYPES[kind])
     except (TypeError, ValueError) as error:
         raise CodecError(f"stored array {name!r} has values that are not {kind!r}: {error}") from None

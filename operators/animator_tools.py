@@ -332,6 +332,7 @@ class ORTHOFACE_OT_set_neutral_frame(OrthoFaceOperator, ModelProperty, bpy.types
         obj = find_model_object(context, self.model)
         frame = context.scene.frame_current if self.frame < 0 else self.frame
         set_neutral_frame(obj, float(frame))
+        context.scene.frame_set(context.scene.frame_current)     # the sliders show the shifted curves now
         self.report({'INFO'}, f"Frame {frame} is now the neutral pose of '{obj.name}': its sliders read 0 there")
         return {'FINISHED'}
 
@@ -351,6 +352,7 @@ class ORTHOFACE_OT_flip_sign(OrthoFaceOperator, ModelProperty, bpy.types.Operato
     def run(self, context):
         obj = find_model_object(context, self.model)
         flip_sign(obj, self.blendshape)
+        context.scene.frame_set(context.scene.frame_current)     # the slider shows the flipped curve now
         self.report({'INFO'}, f"Flipped '{self.blendshape}' of '{obj.name}': positive now moves the other way")
         return {'FINISHED'}
 

@@ -63,10 +63,12 @@ def remove_ghosts(obj) -> int:
         mesh, key = ghost.data, ghost.data.shape_keys
         action = key.animation_data.action if key is not None and key.animation_data else None
         bpy.data.objects.remove(ghost)
-        if action is not None and action.users == 0:
-            bpy.data.actions.remove(action)
+        if key is not None:
+            key.animation_data_clear()
         if mesh.users == 0:
             bpy.data.meshes.remove(mesh)
+        if action is not None and action.users == 0:
+            bpy.data.actions.remove(action)
     return len(found)
 
 

@@ -447,7 +447,9 @@ def test_an_edit_past_the_slider_limit_is_refused_and_propagates_nothing(project
     out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert not out.finished
     [message] = out.messages("ERROR")
-    assert f"{name} would reach" in message and "at frame 60" in message and "±10 σ slider limit" in message
+    # The first blendshape past the limit is named: the edited one, or one the propagation would fling.
+    assert " would reach " in message and "at frame 60" in message and "±10 σ slider limit" in message
+    assert message.split("Refused: ", 1)[1].split(" would", 1)[0] in model.names
     after = blend_data.read_shape_key_values(key, model.names, FRAMES)
     k = model.names.index(name)
     changed = np.abs(after - before) > 1e-6

@@ -82,6 +82,7 @@ def test_build_model_object(demo, run_op, model_ops, take_data, core, blend_data
     model = model_ops.get_model(obj)
     labels, positions = blender_positions(take_data, schema, coll)
     reference = core.model.OrthoBlendshapeModel.fit(positions, labels, take.regions)
+    core.sliders.orient(reference, core.axes.BLENDER_UP, core.axes.BLENDER_FORWARD)   # build orients the sliders
     assert model.names == reference.names and len(model.names) == 30
     np.testing.assert_allclose(model.basis, reference.basis, atol=1e-9)
     mesh = obj.data

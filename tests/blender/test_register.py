@@ -17,7 +17,7 @@ OUR_CLASSES = (
     "ORTHOFACE_FH_facial_mocap",
     "OrthoFaceSceneSettings",
 )
-MENUS = ("TOPBAR_MT_file_import", "TOPBAR_MT_file_export")
+MENUS = ("TOPBAR_MT_file_import", "TOPBAR_MT_file_export", "VIEW3D_MT_editor_menus", "GRAPH_MT_key")
 
 
 # Operators that change no data (nothing to undo); every other operator must declare UNDO.
@@ -102,11 +102,19 @@ def _state():
         "object_prop": "orthoface" in bpy.types.Object.bl_rna.properties,
         "menus": {menu: [f for f in _menu_funcs(menu) if f.__module__.startswith(ADDON_MODULE)] for menu in MENUS},
         "handlers": _handlers(),
+        "shortcuts": _shortcuts(),
         "operators": sorted(op for op in ("import_anim.facial_mocap", "export_anim.facial_mocap",
                                           "orthoface.stabilize_head", "orthoface.build_model",
                                           "orthoface.project_take", "orthoface.bake_markers",
                                           "orthoface.auto_regions") if _op_exists(op)),
     }
+
+
+def _shortcuts():
+    """(keymap, operator, key) of every OrthoFace item in the add-on keyconfig."""
+    keyconfig = bpy.context.window_manager.keyconfigs.addon
+    return sorted((keymap.name, item.idname, item.type) for keymap in keyconfig.keymaps
+                  for item in keymap.keymap_items if item.idname.startswith("orthoface."))
 
 
 def _op_exists(idname):
@@ -135,6 +143,10 @@ def test_enabled_state(addon, scene):
     assert state["scene_prop"]
     assert all(len(funcs) == 1 for funcs in state["menus"].values()), state["menus"]
     assert len(state["operators"]) == 7 and state["object_prop"]
+    assert state["shortcuts"] == sorted([("3D View", "orthoface.live_propagation", "L"),
+                                         ("3D View", "orthoface.propagate_edits", "P"),
+                                         ("Graph Editor", "orthoface.live_propagation", "L"),
+                                         ("Graph Editor", "orthoface.propagate_edits", "P")])
     assert hasattr(scene, "orthoface") and scene.orthoface.take == ""
 
 
@@ -177,13 +189,14 @@ def test_disable_enable_twice_leaves_nothing(disabled):
     baseline = _state()
     assert baseline["classes"] == [] and baseline["types"] == [] and not baseline["scene_prop"]
     assert not baseline["object_prop"]
-    assert baseline["operators"] == []
+    assert baseline["operators"] == [] and baseline["shortcuts"] == []
     assert all(not funcs for funcs in baseline["menus"].values())
     for _ in range(2):
         enable_addon()
         enabled = _state()
         assert set(OUR_CLASSES) <= set(enabled["classes"])
         assert all(len(funcs) == 1 for funcs in enabled["menus"].values()), "menu entry added twice"
+        assert len(enabled["shortcuts"]) == 4, "shortcuts missing or added twice"
         for name, funcs in enabled["handlers"].items():
             extra = [f for f in funcs if f not in baseline["handlers"][name]]
             assert all(getattr(f, "__module__", "").startswith(ADDON_MODULE) for f in extra), (name, extra)
