@@ -220,8 +220,8 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
                             description="Stabilise the markers on import (a 'head' empty keeps the motion)")
     reference_markers: StringProperty(
         name="Reference Markers", default="",
-        description="Comma-separated labels of rigid skull markers for stabilisation "
-                    "(empty: guess from names: nose, bridge, forehead)")
+        description="Comma-separated labels of rigid skull markers for stabilisation (empty: the markers named "
+                    "as skull-fixed: nose bridge and tip, temples, brow centre, ears, headband)")
 
     @classmethod
     def poll(cls, context):
@@ -282,7 +282,8 @@ class ORTHOFACE_OT_stabilize_head(OrthoFaceOperator, TakeProperty, bpy.types.Ope
     reference_markers: StringProperty(
         name="Reference Markers", default="",
         description="Comma-separated labels of rigid skull markers (empty: the selected markers if 3 or more, "
-                    "else guessed from names: nose, bridge, forehead)")
+                    "else the markers named as skull-fixed: nose bridge and tip, temples, brow centre, ears, "
+                    "headband; never a region's)")
     reference_frame: IntProperty(name="Reference Sample", default=0, min=0,
                                  description="Sample (0 = the take's first) whose head pose is kept")
     parent_markers: BoolProperty(
@@ -292,6 +293,16 @@ class ORTHOFACE_OT_stabilize_head(OrthoFaceOperator, TakeProperty, bpy.types.Ope
     @classmethod
     def poll(cls, context):
         return take_poll(cls, context)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "reference_markers")
+        layout.prop(self, "reference_frame")
+        layout.prop(self, "parent_markers")
 
     def run(self, context):
         coll = find_take(context, self.take)
