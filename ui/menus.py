@@ -68,9 +68,9 @@ ENUM_ENTRIES = {
 #: Shortcuts in the add-on keyconfig: (keymap name, space, operator, key, modifiers).
 SHORTCUTS = (
     ("3D View", 'VIEW_3D', "orthoface.live_propagation", 'L', {"ctrl": True, "shift": True}),
-    ("3D View", 'VIEW_3D', "orthoface.propagate_edits", 'P', {"ctrl": True, "shift": True}),
+    ("3D View", 'VIEW_3D', "orthoface.propagate_edits", 'E', {"ctrl": True, "shift": True}),
     ("Graph Editor", 'GRAPH_EDITOR', "orthoface.live_propagation", 'L', {"ctrl": True, "shift": True}),
-    ("Graph Editor", 'GRAPH_EDITOR', "orthoface.propagate_edits", 'P', {"ctrl": True, "shift": True}),
+    ("Graph Editor", 'GRAPH_EDITOR', "orthoface.propagate_edits", 'E', {"ctrl": True, "shift": True}),
 )
 
 

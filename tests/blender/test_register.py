@@ -144,9 +144,9 @@ def test_enabled_state(addon, scene):
     assert all(len(funcs) == 1 for funcs in state["menus"].values()), state["menus"]
     assert len(state["operators"]) == 7 and state["object_prop"]
     assert state["shortcuts"] == sorted([("3D View", "orthoface.live_propagation", "L"),
-                                         ("3D View", "orthoface.propagate_edits", "P"),
+                                         ("3D View", "orthoface.propagate_edits", "E"),
                                          ("Graph Editor", "orthoface.live_propagation", "L"),
-                                         ("Graph Editor", "orthoface.propagate_edits", "P")])
+                                         ("Graph Editor", "orthoface.propagate_edits", "E")])
     assert hasattr(scene, "orthoface") and scene.orthoface.take == ""
 
 
