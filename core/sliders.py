@@ -9,7 +9,8 @@ against the actions its region can make (:data:`ACTIONS`), each a unit pattern o
   axis (``out`` is away from the face's midline: toward the subject's left for left regions, right for right
   ones, the subject's left for the middle regions);
 * ``open``: markers above the region's centre move up and those below move down (an eye or the lips part);
-* ``wide``: markers left of the centre move left and those right move right (the lip corners spread).
+* ``wide``: markers left of the centre move left and those right move right (the lip corners spread);
+* ``hinge``: every marker moves down and back at 45° (the chin as the jaw opens about its hinge).
 
 The action whose pattern the displacement follows most (the cosine between the two, per marker, over the
 region) names the slider; its sign makes the slider positive along the action. A component that follows no
@@ -38,7 +39,7 @@ ACTIONS: dict[str, tuple[tuple[str, str, int], ...]] = {
     "right_cheek": (("Raise", "up", 1), ("Out", "out", 1), ("Puff", "forward", 1)),
     "upper_lip": (("Raise", "up", 1), ("Wide", "wide", 1), ("Left", "out", 1), ("Forward", "forward", 1)),
     "lower_lip": (("Lower", "up", -1), ("Wide", "wide", 1), ("Left", "out", 1), ("Forward", "forward", 1)),
-    "jaw": (("Open", "up", -1), ("Left", "out", 1), ("Forward", "forward", 1)),
+    "jaw": (("Open", "hinge", 1), ("Left", "out", 1), ("Forward", "forward", 1)),
 }
 #: Generic actions for a region not listed above.
 DEFAULT_ACTIONS = (("Raise", "up", 1), ("Out", "out", 1), ("Forward", "forward", 1))
@@ -76,6 +77,8 @@ def _patterns(points: np.ndarray, region: str, up, left, forward) -> dict[str, n
         "forward": ones[:, None] * forward,
         "open": np.sign(height)[:, None] * up,
         "wide": np.sign(across)[:, None] * left,
+        # The jaw hinges behind and above the chin: opening moves the chin down and back.
+        "hinge": ones[:, None] * (-(up + forward) / np.sqrt(2.0)),
     }
     return patterns
 

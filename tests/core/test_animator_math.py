@@ -142,3 +142,20 @@ def test_a_middle_region_has_no_mirror(fitted):
     with pytest.raises(ValueError, match="middle"):
         mirror.mirror_edit(model, np.zeros((1, 3)), "jaw")
     assert mirror.mirror_region("left_eye") == "right_eye" and mirror.mirror_region("right_cheek") == "left_cheek"
+
+
+def test_on_real_capture_the_jaw_slider_opens_the_jaw():
+    """AnimFace JawMoCap (the actor opens and closes the jaw): its main jaw blendshape is named Open, and positive
+    moves the chin down and back (Blender axes: Z up, the face toward -Y), as the jaw does about its hinge."""
+    from core import axes
+    from testdata import ANIMFACE_REFERENCE, ANIMFACE_REGIONS, animface_path
+    take = core.mocap.read(str(animface_path("JawMoCap.c3d")))
+    positions = axes.to_blender(take.positions, "Y", 1.0)
+    reference = [take.labels.index(label) for label in ANIMFACE_REFERENCE]
+    stable = core.stabilize.remove_rigid_motion(positions, reference).positions
+    model = OrthoBlendshapeModel.fit(stable, take.labels, ANIMFACE_REGIONS)
+    sliders.orient(model, axes.BLENDER_UP, axes.BLENDER_FORWARD)
+    jaw = model.region_components["jaw"][0]
+    assert sliders.measure(model, axes.BLENDER_UP, axes.BLENDER_FORWARD).labels[jaw] == "Open"
+    motion = _region_motion(model, jaw).mean(axis=0)
+    assert motion[2] < 0 and motion[1] > 0                         # down, and back (away from the viewer)
