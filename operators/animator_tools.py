@@ -134,6 +134,12 @@ def _projected(obj, model):
     return projection, snapshot
 
 
+def _store_snapshot(obj, snapshot) -> None:
+    """Rewrite the snapshot (its arrays only: dropping live mode's tag tells it another tool rewrote it)."""
+    blend_data.store_arrays(obj, schema.SNAPSHOT_KEY, {name: snapshot[name] for name in ("frames", "valid",
+                                                                                          "weights")})
+
+
 def _current_values(obj, model, frames) -> np.ndarray:
     return blend_data.read_shape_key_values(model_ops.model_key(obj), model.names, frames)
 
@@ -184,7 +190,7 @@ def set_neutral_frame(obj, frame: float) -> None:
     _map_curves(obj, model, np.ones(len(model.names)), values_shift)
     _store_model(obj, updated)
     blend_data.store_arrays(obj, schema.PROJECTION_KEY, projection)
-    blend_data.store_arrays(obj, schema.SNAPSHOT_KEY, snapshot)
+    _store_snapshot(obj, snapshot)
     _write_shape_keys(obj, updated)
     _map_faces(obj, model, np.ones(len(model.names)), -values_shift)
     _widen(obj, updated, snapshot["frames"])
@@ -209,7 +215,7 @@ def flip_sign(obj, name: str) -> None:
     if model_ops.has_projection(obj):
         _, snapshot = _projected(obj, model)
         snapshot["weights"][:, k] *= -1.0
-        blend_data.store_arrays(obj, schema.SNAPSHOT_KEY, snapshot)
+        _store_snapshot(obj, snapshot)
     _map_curves(obj, model, scale, np.zeros(len(model.names)))
     _store_model(obj, updated)
     _write_shape_keys(obj, updated)

@@ -255,3 +255,33 @@ def test_arrays_read_from_the_file_survive_a_rewrite_of_the_same_property(scene,
     frames = blend_data.load_arrays(obj, "orthoface_probe")["frames"]
     blend_data.store_arrays(obj, "orthoface_probe", {"frames": np.zeros(240)})
     np.testing.assert_array_equal(frames, np.arange(1.0, 241.0))
+
+
+@pytest.mark.parametrize("tool", ["neutral", "flip"])
+def test_live_mode_follows_a_neutral_frame_or_a_flip(demo, run_op, blend_data, schema, tool):
+    """With live propagation on, the rewrite is not taken for an edit, and the next edit propagates from it."""
+    obj, model = demo
+    live = addon_module("operators.live")
+    frames = _frames(obj, schema, blend_data)
+    assert run_op(bpy.ops.orthoface.live_propagation).finished
+    try:
+        bpy.context.view_layer.update()
+        if tool == "neutral":
+            assert run_op(bpy.ops.orthoface.set_neutral_frame, frame=FRAME).finished
+        else:
+            assert run_op(bpy.ops.orthoface.flip_sign, blendshape="jaw.2").finished
+        model = addon_module("operators.model").get_model(obj)
+        rewritten = _values(obj, model, blend_data, frames)
+        live.last_live_message = ""
+        bpy.context.view_layer.update()
+        np.testing.assert_array_equal(_values(obj, model, blend_data, frames), rewritten)   # nothing propagated
+        assert not live.status(obj)["refused"]
+        fcurve = blend_data.find_fcurve(obj.data.shape_keys, blend_data.shape_key_data_path("jaw.1"))
+        fcurve.keyframe_points[100].co[1] += 1.0
+        bpy.context.view_layer.update()
+        after = _values(obj, model, blend_data, frames)
+        moved = np.flatnonzero(np.abs(after - rewritten).max(axis=1) > 1e-6)
+        assert moved.size and moved.min() >= 100 - obj.orthoface.edit_falloff
+        assert moved.max() <= 100 + obj.orthoface.edit_falloff
+    finally:
+        live.stop_live(bpy.context.scene)
