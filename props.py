@@ -15,7 +15,6 @@ from bpy.props import (
     BoolProperty,
     EnumProperty,
     FloatProperty,
-    FloatVectorProperty,
     IntProperty,
     PointerProperty,
     StringProperty,
@@ -24,7 +23,6 @@ from bpy.props import (
 from . import schema
 from .core.propagate import DEFAULT_METHOD as _DEFAULT_METHOD
 from .core.propagate import METHODS as _METHODS
-from .core.regions import REGION_COLORS as _REGION_COLORS
 from .core.regions import REGION_NAMES as _REGION_NAMES
 
 #: What each propagation method is called in the UI, and its one-line tooltip. The measurements behind these
@@ -73,10 +71,6 @@ BUILD_OPTION_NAMES = tuple(build_options())
 ADVANCED_BUILD_OPTIONS = ("mid_components", "root_components")
 
 
-def _region_color_getter(region: str):
-    return lambda self: _REGION_COLORS[region]
-
-
 class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
     take: StringProperty(
         name="Active Take",
@@ -105,12 +99,6 @@ _MODEL_ANNOTATIONS = {
                                                f"edit you make to it is not propagated while it is locked")
     for region in _REGION_NAMES
 }
-_MODEL_ANNOTATIONS.update({
-    f"color_{region}": FloatVectorProperty(name=f"{region.replace('_', ' ').title()} Colour", size=4,
-                                           subtype='COLOR', get=_region_color_getter(region),
-                                           description=f"The colour of the {region.replace('_', ' ')} markers")
-    for region in _REGION_NAMES
-})
 _MODEL_ANNOTATIONS["method"] = EnumProperty(
     name="Propagation", default=_DEFAULT_METHOD,
     items=[(m, *METHOD_LABELS[m]) for m in sorted(_METHODS, key=list(METHOD_LABELS).index)],

@@ -5,7 +5,7 @@ slider names and the stored model's statistics are read through the operators' h
 import bpy
 
 from .. import props, schema
-from ..core.regions import LOWER_FACE, REGION_NAMES, UPPER_FACE
+from ..core.regions import LOWER_FACE, REGION_COLORS, REGION_NAMES, UPPER_FACE
 from ..operators import animator_tools, backups, base
 from ..operators import live as live_ops
 from ..operators import model as model_ops
@@ -270,7 +270,7 @@ def _draw_region(layout, obj, model, key, region, labels, shares) -> None:
     lock = f"lock_{region}"
     locked = getattr(settings, lock)
     header, body = layout.panel(f"orthoface_weights_{region}", default_closed=False)
-    header.prop(settings, f"color_{region}", text="")
+    header.template_node_socket(color=REGION_COLORS[region])      # the region's colour, as its markers have
     header.label(text=_title(region))
     op = header.operator("orthoface.solo_region", text="", icon='SOLO_OFF', emboss=False)
     op.model, op.region = obj.name, region

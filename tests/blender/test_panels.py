@@ -88,6 +88,10 @@ class RecordingLayout:
     def separator(self, **kwargs):
         pass
 
+    def template_node_socket(self, color=(0.0, 0.0, 0.0, 1.0)):
+        assert len(color) == 4 and all(0.0 <= c <= 1.0 for c in color), color
+        self.log.append(("colour", tuple(color)))
+
     def panel(self, idname, default_closed=False, **kwargs):
         """``layout.panel`` (Blender 4.1+): a header and a body layout (the body drawn open)."""
         assert isinstance(idname, str) and idname, idname
@@ -174,9 +178,11 @@ def test_panel_contents(pipeline, addon):
     weights = draw("VIEW3D_PT_orthoface_weights")
     sliders = [entry for entry in weights if entry[:2] == ("prop", "ShapeKey")]
     locks = [entry for entry in weights if entry[0] == "prop" and entry[2].startswith("lock_")]
-    colours = [entry for entry in weights if entry[0] == "prop" and entry[2].startswith("color_")]
+    colours = [entry for entry in weights if entry[0] == "colour"]
     sections = [entry for entry in weights if entry[0] == "panel"]
-    assert len(sliders) == 30 and len(locks) == 10 and len(colours) == 10 and len(sections) == 10
+    assert len(sliders) == 30 and len(locks) == 10 and len(sections) == 10
+    regions_ops = sys.modules[addon.__name__ + ".operators.regions"]
+    assert [c for _, c in colours] == list(regions_ops.REGION_COLORS.values())     # each region's own colour
     assert weights.count(("operator", "orthoface.flip_sign")) == 30
     assert weights.count(("operator", "orthoface.mirror_edit")) == 6          # brows, eyes, cheeks: both ways
     output = draw("VIEW3D_PT_orthoface_output")
