@@ -23,6 +23,7 @@ from ..core import axes, mirror, neutral, sliders, storage
 from ..core.propagate import EDIT_TOLERANCE
 from ..core.regions import REGION_NAMES
 from . import backups, blend_data
+from . import curves as curves_ops
 from . import live as live_ops
 from . import model as model_ops
 from .base import (
@@ -253,10 +254,11 @@ def mirror_model_edit(obj, region: str, scene=None, propagate: bool = True) -> t
     original = model.project(captured - residual, model.model_labels)       # the weights as projected
     current = model.values_to_weights(_current_values(obj, model, frames))
     source = model.region_components[region]
-    delta = np.where(valid[:, None], current[:, source] - original[:, source], 0.0)
+    edited = valid & _source_edited(obj, model, region, current - original)
+    delta = np.where(edited[:, None], current[:, source] - original[:, source], 0.0)
     edit = mirror.mirror_edit(model, delta, region, axes.BLENDER_UP, axes.BLENDER_FORWARD, target)
-    new = current.copy()
-    new[:, edit.columns] = original[:, edit.columns] + edit.delta
+    new = current.copy()                    # frames the source did not change keep the target as it is
+    new[np.ix_(edited, edit.columns)] = original[np.ix_(edited, edit.columns)] + edit.delta[edited]
     sigma = model.standard_deviations
     changed = valid & (np.abs((new - current)[:, edit.columns]) > EDIT_TOLERANCE * sigma[edit.columns]).any(axis=1)
     if not changed.any():
@@ -264,7 +266,7 @@ def mirror_model_edit(obj, region: str, scene=None, propagate: bool = True) -> t
     values = model.weights_to_values(new)
     model_ops.check_displayable(values[changed][:, edit.columns], [model.names[k] for k in edit.columns],
                                 frames[changed])
-    _write_region(obj, model, target, frames[changed], values[changed][:, edit.columns])
+    _write_region(obj, model, target, frames[valid], values[valid][:, edit.columns], changed[valid])
     _widen(obj, model, frames)
     pending = np.abs(current[:, source] - snapshot["weights"][:, source]) > EDIT_TOLERANCE * sigma[source]
     if propagate:
@@ -281,20 +283,31 @@ def mirror_model_edit(obj, region: str, scene=None, propagate: bool = True) -> t
     return target, int(changed.sum()), edit.lost * 1e3
 
 
-def _write_region(obj, model, region: str, frames, values) -> None:
-    """Key ``values`` (F, k) of ``region``'s blendshapes at ``frames``: into the per-frame keys, or as control keys
-    on a fitted region (refitted within its tolerance)."""
-    from . import curves as curves_ops  # the control-curve module owns fitted curves
+def _source_edited(obj, model, region: str, delta) -> np.ndarray:
+    """(F,) frames where ``region`` moved from the captured take: by more than the edit tolerance, or, on fitted
+    control curves, by more than the fit's tolerance at any marker (the fit itself moves every frame that much)."""
+    rows = model.region_components[region]
+    sigma = model.standard_deviations[rows]
+    if region not in curves_ops.fitted_regions(obj):
+        return (np.abs(delta[:, rows]) > EDIT_TOLERANCE * sigma).any(axis=1)
+    tolerance_m = 1e-3 * float(curves_ops.curve_record(obj).get("tolerance", 0.0))
+    moved = (np.nan_to_num(delta[:, rows]) @ model.basis[np.ix_(rows, model.region_columns[region])])
+    return np.linalg.norm(moved.reshape(len(delta), -1, 3), axis=2).max(axis=1) > tolerance_m
+
+
+def _write_region(obj, model, region: str, frames, values, changed) -> None:
+    """Key ``values`` (F, k: the region's blendshapes on every frame ``frames``) where ``changed``: into the
+    per-frame keys, or, on a fitted region, as control keys refitted over the changed span within the fit's
+    tolerance."""
     columns = model.region_components[region]
     if region in curves_ops.fitted_regions(obj):
-        full = _current_values(obj, model, frames)
-        full[:, columns] = values
-        curves_ops.write_control_keys(obj, region, frames, full[:, columns], float(frames[0]), float(frames[-1]))
+        span = frames[changed]
+        curves_ops.write_control_keys(obj, region, frames, values, float(span[0]), float(span[-1]))
         return
     key = model_ops.model_key(obj)
     for j, k in enumerate(columns):
         fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path(model.names[k]))
-        blend_data.write_keys(fcurve, frames, values[:, j], replace=False)
+        blend_data.write_keys(fcurve, frames[changed], values[changed, j], replace=False)
 
 
 # ----------------------------------------------------------------------------------------------------------

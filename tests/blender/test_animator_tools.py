@@ -285,3 +285,43 @@ def test_live_mode_follows_a_neutral_frame_or_a_flip(demo, run_op, blend_data, s
         assert moved.max() <= 100 + obj.orthoface.edit_falloff
     finally:
         live.stop_live(bpy.context.scene)
+
+
+def test_mirror_edit_on_fitted_control_curves(demo, run_op, blend_data, schema):
+    """On fitted curves the fit itself moves every frame by up to its tolerance (0.5 mm): only the frames the
+    animator's edit moved further are mirrored, and there the right brow follows the left within that tolerance."""
+    obj, model = demo
+    assert run_op(bpy.ops.orthoface.fit_curves).finished
+    frames = _frames(obj, schema, blend_data)
+    key = obj.data.shape_keys
+    fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path("left_eyebrow.1"))
+    index = len(fcurve.keyframe_points) // 2
+    at = fcurve.keyframe_points[index].co[0]
+    before = _values(obj, model, blend_data, frames)
+    fcurve.keyframe_points[index].co[1] += 1.5
+    assert run_op(bpy.ops.orthoface.fix_curves).finished
+    edited = _values(obj, model, blend_data, frames)
+    out = run_op(bpy.ops.orthoface.mirror_edit, region="left_eyebrow", propagate=False)
+    assert out.finished, out
+    after = _values(obj, model, blend_data, frames)
+    row = int(np.flatnonzero(frames == at)[0])
+    source = _region_motion(model, edited - before, "left_eyebrow")[row]
+    target = _region_motion(model, after - before, "right_eyebrow")[row]
+    assert np.abs(source).max() > 2e-3
+    # The right brow's mean lift matches the left's, within the fit tolerance.
+    assert target[:, 2].mean() == pytest.approx(source[:, 2].mean(), abs=0.5e-3)
+    # Only frames the left edit moved by more than the fit's 0.5 mm are mirrored.
+    left_cols = model.region_columns["left_eyebrow"]
+    moved = ((edited - before)[:, model.region_components["left_eyebrow"]]
+             * model.standard_deviations[model.region_components["left_eyebrow"]])
+    moved_mm = 1e3 * np.linalg.norm((moved @ model.basis[np.ix_(model.region_components["left_eyebrow"],
+                                                                  left_cols)]).reshape(len(frames), -1, 3),
+                                    axis=2).max(axis=1)
+    assert (moved_mm <= 0.5).any() and (moved_mm > 0.5).any()
+    span = moved_mm > 0.5
+    shift = _region_motion(model, after - edited, "right_eyebrow")
+    outside_mm = 1e3 * np.linalg.norm(shift[~span], axis=2).max()
+    # Outside the edited span the right brow's control keys stay; its curve there moves only where the refit
+    # span's end keys reach into the next segments: measured 0.59 mm on the demo face, bounded here by twice
+    # the fit's 0.5 mm tolerance.
+    assert outside_mm <= 1.0, outside_mm
