@@ -426,8 +426,15 @@ def cmd_propagate(args, results: list) -> None:
     spec = edit_spec.load_edit(args.edit)
     open_input(args)
     name = apply_edit(spec, args.model)
-    with Step(0, 0, "propagate the edit"):
-        call("orthoface.propagate_edits", "propagate", model=name)
+    # The edit file gives the edit's exact shape (its frames and ease): no Edit Falloff on top of it. The model
+    # keeps the animator's falloff for the UI.
+    settings = bpy.data.objects[name].orthoface
+    falloff, settings.edit_falloff = settings.edit_falloff, 0
+    try:
+        with Step(0, 0, "propagate the edit"):
+            call("orthoface.propagate_edits", "propagate", model=name)
+    finally:
+        settings.edit_falloff = falloff
     results.append(f"wrote {save(args.save)}")
 
 

@@ -509,6 +509,7 @@ def test_an_edit_of_dense_curves_propagates_into_a_fitted_region_as_control_keys
     """Only the jaw fitted; the animator raises the left eyebrow's per-frame keys: the jaw receives control keys
     (its keys outside the span kept), the dense regions stay one key per frame, and nothing is left pending."""
     _, obj = projected
+    obj.orthoface.edit_falloff = 0                # the 15 edited keys are counted exactly: no falloff
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
     for name in model.names:
