@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .model import component_region
 from .planning import BLENDER_SLIDER_LIMIT
 
 FORMAT = 1
@@ -222,7 +223,7 @@ def check_against(spec: EditSpec, region_names: Sequence[str], component_names: 
 
 
 def _region_of(change: Change, component_names: Sequence[str]) -> str:
-    return change.target if change.is_region else change.target.rsplit(".", 1)[0]
+    return change.target if change.is_region else component_region(change.target)
 
 
 def offsets_on_frames(spec: EditSpec, frames, component_names: Sequence[str],

@@ -37,7 +37,9 @@ def changed_weights(model, before, after, tolerance: float = EDIT_TOLERANCE) -> 
     return changed_values(np.asarray(before, np.float64) / sigma, np.asarray(after, np.float64) / sigma, tolerance)
 
 
-def _regions(model, column_flags: np.ndarray) -> list[str]:
+def flagged_regions(model, column_flags: np.ndarray) -> list[str]:
+    """Regions of ``model`` (in its order) with a True in ``column_flags`` (K,) on one of their components."""
+    column_flags = np.asarray(column_flags, bool)
     if column_flags.size == 0:
         return []
     flags = np.logical_or.reduceat(column_flags, model.region_starts)
@@ -46,7 +48,7 @@ def _regions(model, column_flags: np.ndarray) -> list[str]:
 
 def regions_that_differ(model, before, after, tolerance: float = EDIT_TOLERANCE) -> list[str]:
     """Regions of ``model`` (in its order) with an edited weight on some frame."""
-    return _regions(model, changed_weights(model, before, after, tolerance).any(axis=0))
+    return flagged_regions(model, changed_weights(model, before, after, tolerance).any(axis=0))
 
 
 def edited_frames(model, before, after, tolerance: float = EDIT_TOLERANCE) -> np.ndarray:
@@ -69,4 +71,4 @@ class Edits:
 def detect_edits(model, before, after, tolerance: float = EDIT_TOLERANCE) -> Edits:
     """The regions and frames where ``after`` is an edit of ``before``."""
     changed = changed_weights(model, before, after, tolerance)
-    return Edits(regions=_regions(model, changed.any(axis=0)), frames=changed.any(axis=1))
+    return Edits(regions=flagged_regions(model, changed.any(axis=0)), frames=changed.any(axis=1))

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .edits import EDIT_TOLERANCE, changed_values
+from .edits import EDIT_TOLERANCE, changed_values, flagged_regions
 from .propagate import DEFAULT_METHOD
 
 __all__ = ["changed_values", "changed_keys", "candidate_rows", "falloff_weights", "falloff_edit", "LiveEdit",
@@ -133,13 +133,6 @@ class LiveEdit:
         return np.flatnonzero(self.written.any(axis=0))
 
 
-def _regions_of(model, column_flags: np.ndarray) -> list:
-    if column_flags.size == 0:
-        return []
-    flags = np.logical_or.reduceat(column_flags, model.region_starts)
-    return [region for region, flag in zip(model.region_names, flags, strict=True) if flag]
-
-
 def _window(frames: np.ndarray, rows: np.ndarray, radius: float) -> np.ndarray:
     """Rows whose frame lies within ``radius`` frames of one of ``rows``' frames."""
     lo = np.searchsorted(frames, frames[rows] - radius, side="left")
@@ -172,7 +165,7 @@ def propagate_edits(model, snapshot: np.ndarray, current: np.ndarray, locked=(),
 
     rows = candidate_rows(snapshot, current) if rows is None else np.unique(np.asarray(rows, int))
     changed = changed_values(snapshot[rows], current[rows], tolerance)
-    refused = _regions_of(model, (changed & is_locked).any(axis=0))
+    refused = flagged_regions(model, (changed & is_locked).any(axis=0))
     edited_columns = np.flatnonzero((changed & ~is_locked).any(axis=0))
     if falloff_columns is not None:
         edited_columns = np.intersect1d(edited_columns, np.asarray(falloff_columns, int))
@@ -210,6 +203,6 @@ def propagate_edits(model, snapshot: np.ndarray, current: np.ndarray, locked=(),
     # Sub-tolerance residue stays in the curves as it is and the snapshot learns it (so the exact first pass
     # skips those rows next time); a refused locked value stays in the curves but never enters the snapshot.
     new_snapshot = np.where(changed & is_locked, before_rows, values)
-    edited = _regions_of(model, edit.any(axis=0))
-    moved = [r for r in _regions_of(model, written.any(axis=0)) if r not in edited]
+    edited = flagged_regions(model, edit.any(axis=0))
+    moved = [r for r in flagged_regions(model, written.any(axis=0)) if r not in edited]
     return LiveEdit(rows, values, written, new_snapshot, edited, moved, refused, int(is_edited.sum()))

@@ -30,6 +30,28 @@ CHUNK_FRAMES = 32768
 NATURALNESS_PERCENTILE = 99.9
 
 
+def component_name(region: str, index: int) -> str:
+    """The shape key / blendshape name of ``region``'s ``index``-th component (from 1): ``'left_eye.2'``."""
+    return f"{region}.{index}"
+
+
+def component_region(name: str) -> str:
+    """The region of a :func:`component_name`: ``'left_eye.2'`` -> ``'left_eye'`` (the index never holds a dot)."""
+    return name.rsplit(".", 1)[0]
+
+
+def markers_needed(components: int) -> int:
+    """Markers a region needs to fit ``components`` PCA components (each marker gives 3 dimensions)."""
+    return -(-int(components) // 3)
+
+
+def too_few_markers(region_labels: Mapping[str, Sequence[str]], components: int) -> dict[str, int]:
+    """The regions (with their marker counts) that have fewer than :func:`markers_needed` markers for
+    ``components`` components per region, in ``region_labels`` order; empty when every region can be fitted."""
+    need = markers_needed(components)
+    return {region: len(labels) for region, labels in region_labels.items() if len(labels) < need}
+
+
 class _ClassOrInstanceMethod:
     """``Model.fit(...)`` builds a new model; ``model.fit(...)`` refits that one (scikit-learn style)."""
 
@@ -180,7 +202,7 @@ class OrthoBlendshapeModel:
                 row = np.zeros(n_dims)
                 row[columns] = vectors[j]
                 rows.append(row)
-                names.append(f"{region}.{j + 1}")
+                names.append(component_name(region, j + 1))
             variances.extend(values)
             components[region], retained[region] = k, fraction
 

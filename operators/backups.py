@@ -12,13 +12,13 @@ import bpy
 from bpy.props import StringProperty
 
 from .. import schema
-from . import blend_data
+from . import blend_data, model_data, snapshot
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, model_poll
 
 
 def weights_action(obj):
     """The action animating model object ``obj``'s shape keys (None if there is none)."""
-    key = obj.data.shape_keys if obj is not None and obj.type == 'MESH' else None
+    key = model_data.model_key(obj)
     anim_data = key.animation_data if key is not None else None
     return anim_data.action if anim_data is not None else None
 
@@ -53,9 +53,8 @@ def has_unprojected_edits(obj) -> bool:
     propagated yet (curves that differ from the snapshot)."""
     if obj.get(schema.EDITED_KEY):
         return True
-    from . import live
     try:
-        return live.curves_differ_from_snapshot(obj)
+        return snapshot.curves_differ_from_snapshot(obj)
     except ModelError:
         return weights_action(obj) is not None and not obj.get(schema.PROJECTION_TOKEN_KEY)
 
@@ -77,7 +76,7 @@ def confirm_replacing(operator, context, event, obj, what: str):
 def restore_backup(obj, backup) -> str | None:
     """Animate ``obj``'s shape keys with a copy of ``backup`` (the backup itself stays as it is); the current
     action is kept as a backup first. Returns that backup's name."""
-    key = obj.data.shape_keys if obj.type == 'MESH' else None
+    key = model_data.model_key(obj)
     if key is None:
         raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
     kept = keep_backup(obj, f"before restoring '{backup.name}'")
@@ -119,10 +118,9 @@ class ORTHOFACE_OT_restore_weights_backup(OrthoFaceOperator, ModelProperty, bpy.
         else:
             raise ModelError(f"Model '{obj.name}' has no weights backup")
         kept = restore_backup(obj, chosen)
-        from . import live  # resync the snapshot: the restored curves are the truth
-        if obj.get(schema.PROJECTION_TOKEN_KEY):
+        if obj.get(schema.PROJECTION_TOKEN_KEY):      # resync the snapshot: the restored curves are the truth
             try:
-                live.resync_snapshot(obj)
+                snapshot.resync_snapshot(obj)
                 obj[schema.EDITED_KEY] = True
             except ModelError:
                 pass                                      # a rebuilt model: nothing projected to compare with

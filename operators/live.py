@@ -11,7 +11,7 @@ reads "Live propagation: on — Esc to stop"; Esc, right-click, the panel toggle
 second call stop it. ``execute`` toggles the same mode for scripts and headless Blender (no modal there). The
 work is plain functions that the ``depsgraph_update_post`` handler calls (:func:`live_update`):
 
-* *Incremental path*: each model keeps a :class:`LiveState` in memory: the snapshot and the curves' values per
+* *Incremental path*: each model keeps a :class:`snapshot.LiveState` in memory: the snapshot and the curves' values per
   frame, and each per-frame curve's key buffer. An update reads the 30 curves' keys into preallocated buffers
   (one ``foreach_get`` each), diffs them against the cached buffers, propagates only the edited rows and sets
   only the changed keys; the snapshot's rows are updated in place (memory and the .blend). Curves with sparse
@@ -38,7 +38,6 @@ work is plain functions that the ``depsgraph_update_post`` handler calls (:func:
 """
 
 import contextlib
-import uuid
 from dataclasses import dataclass, field
 
 import bpy
@@ -47,8 +46,8 @@ from bpy.app.handlers import persistent
 from bpy.props import EnumProperty, StringProperty
 
 from .. import props, schema
-from ..core import catmull_rom, live_edits, storage
-from . import blend_data
+from ..core import catmull_rom, live_edits
+from . import blend_data, snapshot
 from . import curves as curves_ops
 from . import model as model_ops
 from .base import (
@@ -60,8 +59,6 @@ from .base import (
     projected_model_poll,
 )
 
-# Entry added to the snapshot group while live mode caches it: whoever rewrites the snapshot drops it.
-LIVE_TAG = "live_session"
 HEADER_ON = "Live propagation: on — Esc to stop"
 
 
@@ -91,24 +88,6 @@ class PropagationResult:
                 f"(naturalness {self.naturalness:.1f} > {threshold:.1f})")
 
 
-@dataclass
-class LiveState:
-    """What live mode keeps in memory for one model object between updates (rows: the take's gap-free frames)."""
-
-    build: tuple                 # (model token, projection token): a rebuild or re-projection invalidates it
-    tag: str                     # the tag set in the stored snapshot group
-    frames: np.ndarray           # (F,) Blender frame of each row
-    stored_rows: np.ndarray      # (F,) row of each in the stored snapshot (which also has gap frames)
-    snapshot: np.ndarray         # (F, K) slider values as last written
-    current: np.ndarray          # (F, K) the curves' values
-    dense: list                  # per component: flat float32 co buffer of a key-per-frame curve, else None
-    spare: list                  # per component: the buffer the next read goes into (swapped on change)
-    sparse: list                 # per component: (co, codes, handles) of a control-key curve, else None
-    bezier: np.ndarray           # (K,) a dense curve with Bézier keys (handles recalculated after a write)
-    block_index: np.ndarray      # (K,) index of each component's key block in key.key_blocks
-
-
-_states: dict[int, LiveState] = {}
 _status: dict[str, dict] = {}   # model object name -> {"message", "refused", "warning"}
 _running = False
 _last_frame: dict[str, float] = {}
@@ -119,73 +98,18 @@ last_live_message = ""           # what live mode last did or refused, for the p
 # ----------------------------------------------------------------------------------------------------------
 # Reading the curves
 
-def _paths(model) -> list:
-    return [blend_data.shape_key_data_path(name) for name in model.names]
-
-
-def _build_state(obj, model, key) -> LiveState:
-    """Full path: the stored snapshot and every curve sampled at the take's frames."""
-    stored = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model) \
-        if model_ops.has_projection(obj) else None
-    if stored is None:
-        raise ModelError(f"Model '{obj.name}' has no projected take: run Project Take first")
-    valid = stored["valid"].astype(bool)
-    stored_rows = np.flatnonzero(valid)
-    frames = np.asarray(stored["frames"], np.float64)[valid]
-    snapshot = model.weights_to_values(stored["weights"][valid])
-    n_rows, n_components = frames.size, model.n_components
-    current = np.empty((n_rows, n_components))
-    dense, spare, sparse = [None] * n_components, [None] * n_components, [None] * n_components
-    bezier = np.zeros(n_components, bool)
-    fcurves = blend_data.fcurve_collection(key)
-    frames32 = frames.astype(np.float32)
-    names = list(key.key_blocks.keys())
-    block_index = np.array([names.index(name) if name in names else -1 for name in model.names])
-    if (block_index < 0).any():
-        raise ModelError(f"Model '{obj.name}' lost shape keys; rebuild it")
-    for k, path in enumerate(_paths(model)):
-        fcurve = fcurves.find(path) if fcurves is not None else None
-        if fcurve is None or not len(fcurve.keyframe_points):
-            current[:, k] = key.key_blocks[block_index[k]].value
-            continue
-        buffer = np.empty(2 * len(fcurve.keyframe_points), np.float32)
-        blend_data.read_co_into(fcurve, buffer)
-        if buffer.size == 2 * n_rows and np.array_equal(buffer[0::2], frames32):
-            dense[k], spare[k] = buffer, np.empty_like(buffer)
-            current[:, k] = buffer[1::2]
-            bezier[k] = bool(np.any(blend_data.read_fcurve_interpolation(fcurve)
-                                    == blend_data.interpolation_code("BEZIER")))
-        else:
-            sparse[k] = blend_data.read_key_shape(fcurve)
-            current[:, k] = blend_data.sample_fcurve(fcurve, frames)
-    # The stored snapshot is float64 weights; where it agrees with the curves within the tolerance, take the
-    # curves' exact values, so the exact first pass of each update finds only real edits.
-    agrees = ~live_edits.changed_values(snapshot, current)
-    snapshot = np.where(agrees, current, snapshot)
-    tag = uuid.uuid4().hex
-    blend_data.set_stored_tag(obj, schema.SNAPSHOT_KEY, LIVE_TAG, tag)
-    return LiveState((str(obj.get(schema.TOKEN_KEY, "")), str(obj.get(schema.PROJECTION_TOKEN_KEY, ""))), tag,
-                     frames, stored_rows, snapshot, current, dense, spare, sparse, bezier, block_index)
-
-
-def _state_is_current(obj, state: LiveState | None) -> bool:
-    return (state is not None
-            and state.build == (str(obj.get(schema.TOKEN_KEY, "")), str(obj.get(schema.PROJECTION_TOKEN_KEY, "")))
-            and blend_data.stored_tag(obj, schema.SNAPSHOT_KEY, LIVE_TAG) == state.tag)
-
-
 def _shape_differs(a, b) -> bool:
     return any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
-def _read_changes(state: LiveState, model, key) -> np.ndarray | None:
+def _read_changes(state: snapshot.LiveState, model, key) -> np.ndarray | None:
     """Incremental path: rows whose curve values changed since the last update (``state.current`` updated), or
     None when a curve changed shape (keys added, removed or moved in time) and the full path must run."""
     fcurves = blend_data.fcurve_collection(key)
     if fcurves is None:
         return None
     changed = []
-    for k, path in enumerate(_paths(model)):
+    for k, path in enumerate(snapshot.curve_paths(model)):
         fcurve = fcurves.find(path)
         if state.dense[k] is not None:
             if fcurve is None or 2 * len(fcurve.keyframe_points) != state.dense[k].size:
@@ -211,12 +135,12 @@ def _read_changes(state: LiveState, model, key) -> np.ndarray | None:
     return np.unique(np.concatenate(changed)) if changed else np.zeros(0, int)
 
 
-def _frame_row(state: LiveState, frame: float) -> int | None:
+def _frame_row(state: snapshot.LiveState, frame: float) -> int | None:
     row = int(np.searchsorted(state.frames, frame - 1e-3))
     return row if row < state.frames.size and abs(state.frames[row] - frame) <= 1e-3 else None
 
 
-def _slider_drag(state: LiveState, model, key, frame: float, locked_columns: np.ndarray):
+def _slider_drag(state: snapshot.LiveState, model, key, frame: float, locked_columns: np.ndarray):
     """``(row, columns, values)`` of shape keys dragged away from their curve at ``frame`` (or None), and the
     (K,) bool mask of locked sliders dragged (refused: never keyed).
 
@@ -231,8 +155,8 @@ def _slider_drag(state: LiveState, model, key, frame: float, locked_columns: np.
     low, high = blend_data.key_block_ranges(key)
     low, high = low[state.block_index], high[state.block_index]
     curve = np.clip(state.current[row], low, high)
-    snapshot = np.clip(state.snapshot[row], low, high)
-    dragged = live_edits.changed_values(curve, values) & live_edits.changed_values(snapshot, values)
+    written = np.clip(state.snapshot[row], low, high)
+    dragged = live_edits.changed_values(curve, values) & live_edits.changed_values(written, values)
     locked_drag = np.zeros_like(dragged)
     locked_drag[locked_columns] = dragged[locked_columns]
     dragged[locked_columns] = False                          # a locked slider is never keyed: refused
@@ -248,7 +172,7 @@ def _locked_columns(model, locked) -> np.ndarray:
     return np.concatenate(rows) if rows else np.zeros(0, int)
 
 
-def _pending_refusals(state: LiveState, model, locked) -> list:
+def _pending_refusals(state: snapshot.LiveState, model, locked) -> list:
     """Locked regions whose curves still differ from the snapshot somewhere (a refused edit left as made)."""
     refused = []
     for region in locked:
@@ -262,7 +186,7 @@ def _pending_refusals(state: LiveState, model, locked) -> list:
     return refused
 
 
-def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -> None:
+def _write(obj, model, key, state: snapshot.LiveState, live: live_edits.LiveEdit, drag) -> None:
     """Key what ``live`` says changed (and the dragged values) and update the caches and the stored snapshot.
 
     Per-frame curves get their changed keys set. A fitted region (``curves.fitted_regions``) gets control keys:
@@ -279,7 +203,7 @@ def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -
         values[position, columns] = dragged
         dragged_columns[columns] = True
     fcurves = blend_data.fcurve_collection(key, create=True)
-    paths = _paths(model)
+    paths = snapshot.curve_paths(model)
     fitted = _control_key_regions(obj, model, state)
     refit, resampled = {}, []
     for column in np.flatnonzero(written.any(axis=0)):
@@ -322,17 +246,17 @@ def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -
     sigma = model.standard_deviations
     if full_store or not blend_data.update_stored_rows(obj, schema.SNAPSHOT_KEY, "weights", state.stored_rows[rows],
                                                        state.snapshot[rows] * sigma):
-        _store_snapshot(obj, model, state)
+        snapshot.store_snapshot(obj, model, state)
 
 
-def _control_key_regions(obj, model, state: LiveState) -> set:
+def _control_key_regions(obj, model, state: snapshot.LiveState) -> set:
     """Fitted regions whose curves all hold control keys (not one key per frame): propagation writes those as
     control keys."""
     return {region for region in curves_ops.fitted_regions(obj) if region in model.region_components
             and all(state.dense[c] is None for c in model.region_components[region])}
 
 
-def _take_rewritten(state: LiveState, fcurves, paths, columns, span: np.ndarray) -> np.ndarray:
+def _take_rewritten(state: snapshot.LiveState, fcurves, paths, columns, span: np.ndarray) -> np.ndarray:
     """After we rewrote ``columns``' control keys for the values set on rows ``span``: the caches take what the
     curves now play, and the snapshot moves with our rewrite (:func:`core.catmull_rom.baseline_after_rewrite`:
     where the curves held the snapshot, it becomes what they play, so the next update finds no edit). Only the
@@ -379,16 +303,7 @@ def _rewritten_span(old, new) -> tuple[float, float]:
     return float(low), float(high)
 
 
-def _store_snapshot(obj, model, state: LiveState) -> None:
-    stored = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
-    weights = stored["weights"].copy()
-    weights[state.stored_rows] = state.snapshot * model.standard_deviations
-    blend_data.store_arrays(obj, schema.SNAPSHOT_KEY, {"frames": stored["frames"], "valid": stored["valid"],
-                                                       "weights": weights})
-    blend_data.set_stored_tag(obj, schema.SNAPSHOT_KEY, LIVE_TAG, state.tag)
-
-
-def _show_current_frame(key, state: LiveState, frame: float) -> None:
+def _show_current_frame(key, state: snapshot.LiveState, frame: float) -> None:
     """Set the sliders to the curves' values at ``frame`` (what re-evaluating the animation would do), so the
     next update does not take the values we just keyed for a drag."""
     row = _frame_row(state, frame)
@@ -418,13 +333,13 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
         # Moved control keys of a fitted curve: make it Catmull-Rom again (its moved key's neighbours get new
         # handles) before diffing, so exactly the frames the spline changed on propagate.
         curves_ops.fix_control_curves(obj)
-    state = _states.get(obj.session_uid) if incremental else None
+    state = snapshot.states.get(obj.session_uid) if incremental else None
     rows = None
-    if _state_is_current(obj, state):
+    if snapshot.state_is_current(obj, state):
         rows = _read_changes(state, model, key) if curves_touched else np.zeros(0, int)
     if rows is None:
-        state = _build_state(obj, model, key)
-    _states[obj.session_uid] = state
+        state = snapshot.build_state(obj, model, key)
+    snapshot.states[obj.session_uid] = state
     settings = obj.orthoface
     locked = props.locked_regions(obj)
     locked_columns = _locked_columns(model, locked)
@@ -477,7 +392,7 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     return result
 
 
-def _refuse_undisplayable(obj, model, state: LiveState, live: live_edits.LiveEdit) -> None:
+def _refuse_undisplayable(obj, model, state: snapshot.LiveState, live: live_edits.LiveEdit) -> None:
     """ModelError, before anything is written, when the edit or its propagation would key a value no slider can
     show (past ±10 σ): the viewport would clamp it and the bake would not be what the animator sees. The cached
     state is dropped, so the edit is found (and refused) again until it is undone or made smaller."""
@@ -487,7 +402,7 @@ def _refuse_undisplayable(obj, model, state: LiveState, live: live_edits.LiveEdi
     try:
         model_ops.check_displayable(np.where(changed, live.values, 0.0), model.names, state.frames[live.rows])
     except ModelError:
-        _states.pop(obj.session_uid, None)
+        snapshot.states.pop(obj.session_uid, None)
         raise
 
 
@@ -515,31 +430,6 @@ def propagate_model_edits(obj) -> PropagationResult:
     """The Propagate Edits button: the full path; raises ModelError, having changed nothing, when there is
     nothing to compare against or a locked region was edited."""
     return sync_model(obj, incremental=False, refuse_raises=True)
-
-
-def curves_differ_from_snapshot(obj) -> bool:
-    """Whether ``obj``'s curves hold edits not propagated yet (the full path's read; changes nothing stored
-    but the snapshot tag)."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
-    if key is None:
-        return False
-    state = _build_state(obj, model, key)
-    _states[obj.session_uid] = state
-    return bool(live_edits.changed_values(state.snapshot, state.current).any())
-
-
-def resync_snapshot(obj) -> None:
-    """Make the snapshot equal to the curves as they are (after an undo or redo): nothing propagates again."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
-    if key is None or not model_ops.has_projection(obj):
-        _states.pop(obj.session_uid, None)
-        return
-    state = _build_state(obj, model, key)
-    state.snapshot = state.current.copy()
-    _store_snapshot(obj, model, state)
-    _states[obj.session_uid] = state
 
 
 class ORTHOFACE_OT_propagate_edits(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
@@ -614,7 +504,7 @@ def stop_live(scene) -> None:
     if getattr(scene, "orthoface", None) is not None:
         scene.orthoface.live_propagation = False
     _generation += 1
-    _states.clear()
+    snapshot.states.clear()
     _status.clear()
     last_live_message = "Live propagation off"
 
@@ -701,13 +591,13 @@ def _undo_redo_handler(scene, *_args):
 def undo_redo_resync(scene) -> None:
     """``undo_post`` / ``redo_post``: the curves are what the undo restored; make the snapshot match them."""
     global last_live_message
-    _states.clear()
+    snapshot.states.clear()
     if not is_live(scene):
         return
     try:
         for obj in model_objects():
             if model_ops.has_projection(obj):
-                resync_snapshot(obj)
+                snapshot.resync_snapshot(obj)
         _last_frame[scene.name] = scene.frame_current + scene.frame_subframe
     except Exception as error:  # noqa: BLE001 -- never raise into Blender from a handler
         last_live_message = f"Live propagation could not re-sync after undo: {error}"
@@ -723,7 +613,7 @@ def file_loaded() -> None:
     """``load_post``: a file opens with live mode off and no state from the previous file."""
     global _generation
     _generation += 1
-    _states.clear()
+    snapshot.states.clear()
     _status.clear()
     _last_frame.clear()
     for scene in bpy.data.scenes:
@@ -826,7 +716,7 @@ def revert_region(obj, region: str, scene=None) -> int:
     curves at ``scene``'s frame (a refused slider drag); returns the frames reverted."""
     model = model_ops.get_model(obj)
     key = model_ops.model_key(obj)
-    state = _build_state(obj, model, key)
+    state = snapshot.build_state(obj, model, key)
     columns = model.region_components[region]
     differs = live_edits.changed_values(state.snapshot[:, columns], state.current[:, columns])
     rows = np.flatnonzero(differs.any(axis=1))
@@ -839,7 +729,7 @@ def revert_region(obj, region: str, scene=None) -> int:
         _write(obj, model, key, state, revert, None)
     if scene is not None:
         _show_current_frame(key, state, scene.frame_current + scene.frame_subframe)
-    _states[obj.session_uid] = state
+    snapshot.states[obj.session_uid] = state
     return int(rows.size)
 
 
@@ -873,6 +763,6 @@ def unregister():
     global _generation
     _remove_handlers()
     _generation += 1                     # a running modal ends at its next event
-    _states.clear()
+    snapshot.states.clear()
     _status.clear()
     _unregister_classes()

@@ -37,7 +37,7 @@ from bpy.props import StringProperty
 
 from .. import props, schema
 from ..core import axes, mocap, planning, skin, storage
-from ..core.model import OrthoBlendshapeModel
+from ..core.model import OrthoBlendshapeModel, component_region, markers_needed, too_few_markers
 from . import backups, blend_data
 from . import regions as regions_ops
 from .base import (
@@ -53,6 +53,23 @@ from .base import (
     projected_model_poll,
     take_poll,
 )
+
+# The model-data lookups live in model_data (the hub every model operator imports); re-exported here for the
+# callers that reach them as ``model_ops.get_model`` and friends (``component_region`` is core.model's).
+from .model_data import (  # noqa: F401
+    check_displayable,
+    checked_stored,
+    damaged,
+    forget_all_models,
+    forget_model,
+    get_model,
+    has_projection,
+    load_stored,
+    model_key,
+    remember_model,
+    slider_ranges,
+    widen_sliders,
+)
 from .take_data import (
     ImportPlan,
     build_take,
@@ -62,110 +79,6 @@ from .take_data import (
     take_rate,
     take_sample_frames,
 )
-
-_CACHE: dict[int, tuple[str, OrthoBlendshapeModel]] = {}
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Model objects, storage and cache
-
-def damaged(obj, error) -> ModelError:
-    """The one message for damaged stored data, whatever the damage (named after it)."""
-    detail = str(error).removeprefix("stored model is damaged: ")
-    return ModelError(f"'{obj.name}': the stored model is damaged: rebuild it ({detail})")
-
-
-def load_stored(obj, key: str) -> dict | None:
-    """The arrays stored under ``obj[key]`` (None if absent); damaged data is a ModelError naming it."""
-    try:
-        return blend_data.load_arrays(obj, key)
-    except ValueError as error:
-        raise damaged(obj, f"{key}: {error}") from error
-
-
-def get_model(obj) -> OrthoBlendshapeModel:
-    """The fitted model stored in ``obj``, decoded once and cached by session UID and build token."""
-    token = str(obj.get(schema.TOKEN_KEY, ""))
-    cached = _CACHE.get(obj.session_uid)
-    if cached is not None and cached[0] == token:
-        return cached[1]
-    data = load_stored(obj, schema.MODEL_KEY)
-    if data is None:
-        raise ModelError(f"Object '{obj.name}' holds no stored model")
-    try:
-        model = OrthoBlendshapeModel.from_dict(data)
-    except ValueError as error:
-        raise damaged(obj, error) from error
-    _remember(obj, token, model)
-    return model
-
-
-def _remember(obj, token: str, model: OrthoBlendshapeModel) -> None:
-    """Cache ``model`` for ``obj``, dropping the entries of objects that are gone (another file was loaded, the
-    object was deleted): the cache never holds more than the file's models."""
-    alive = {other.session_uid for other in bpy.data.objects if schema.is_model_object(other)}
-    for uid in [uid for uid in _CACHE if uid not in alive]:
-        del _CACHE[uid]
-    _CACHE[obj.session_uid] = (token, model)
-
-
-def checked_stored(obj, key: str, check, model) -> dict | None:
-    """``load_stored`` followed by a ``core.storage`` check of the arrays against ``model``."""
-    data = load_stored(obj, key)
-    if data is not None:
-        try:
-            check(data, model)
-        except ValueError as error:
-            raise damaged(obj, f"{key}: {error}") from error
-    return data
-
-
-def forget_model(obj) -> None:
-    _CACHE.pop(obj.session_uid, None)
-
-
-def component_region(name: str) -> str:
-    """'left_eye.2' -> 'left_eye'."""
-    return name.rsplit(".", 1)[0]
-
-
-def model_key(obj):
-    """The Key datablock holding the model's shape keys (None if missing)."""
-    return obj.data.shape_keys if obj is not None and obj.type == 'MESH' else None
-
-
-def slider_ranges(key, names) -> tuple[np.ndarray, np.ndarray]:
-    """(K,) ``slider_min``, ``slider_max`` of the shape keys ``names``."""
-    low, high = blend_data.key_block_ranges(key)
-    index = [key.key_blocks.find(name) for name in names]
-    return low[index], high[index]
-
-
-def check_displayable(values, names, frames) -> None:
-    """ModelError (naming the blendshape, frame and value) if (F, K) slider ``values`` of shape keys ``names``
-    reach past what a slider can show (:func:`core.planning.check_displayable`); call it before writing."""
-    try:
-        planning.check_displayable(values, names, frames)
-    except ValueError as error:
-        raise ModelError(f"Refused: {error}; nothing was changed") from None
-
-
-def widen_sliders(key, names, values) -> None:
-    """Widen the slider ranges of shape keys ``names`` to cover their curves' (F, K) ``values`` (up to Blender's
-    ±10 limit), so the viewport shows, and a bake reads, the curves as keyed."""
-    low, high = slider_ranges(key, names)
-    new_low, new_high = planning.widened_ranges(low, high, values)
-    changed = (new_low != low) | (new_high != high)
-    if changed.any():
-        blend_data.set_key_block_ranges(key, [n for n, c in zip(names, changed, strict=True) if c],
-                                        new_low[changed], new_high[changed])
-
-
-def has_projection(obj) -> bool:
-    """Whether ``obj``'s stored projection belongs to its current build."""
-    return str(obj.get(schema.PROJECTION_TOKEN_KEY, "")) == str(obj.get(schema.TOKEN_KEY, "")) \
-        and schema.PROJECTION_KEY in obj
-
 
 # ----------------------------------------------------------------------------------------------------------
 # Build
@@ -192,12 +105,11 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
     if not by_region:
         raise ModelError(f"No marker of take '{coll.name}' is assigned to a region: run Auto Assign Regions or "
                          f"assign the markers by hand")
-    too_few = [f"{region} ({len(labels)} marker{'s' if len(labels) != 1 else ''})"
-               for region, labels in by_region.items() if 3 * len(labels) < leaf]
+    too_few = too_few_markers(by_region, leaf)
     if too_few:
-        raise ModelError(f"Too few markers for {leaf} components per region in: {', '.join(too_few)} "
-                         f"(a region needs at least {int(np.ceil(leaf / 3))}); assign more markers or lower "
-                         f"Per Region")
+        listed = ", ".join(f"{region} ({n} marker{'s' if n != 1 else ''})" for region, n in too_few.items())
+        raise ModelError(f"Too few markers for {leaf} components per region in: {listed} (a region needs at "
+                         f"least {markers_needed(leaf)}); assign more markers or lower Per Region")
     labels = [schema.marker_label(obj) for obj in markers]
     frames = take_sample_frames(coll, markers)
     if frames.size == 0:
@@ -254,7 +166,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
     if parent is not None:
         obj.parent = parent
         obj.matrix_parent_inverse.identity()
-    _remember(obj, str(obj[schema.TOKEN_KEY]), model)
+    remember_model(obj, str(obj[schema.TOKEN_KEY]), model)
     settings = getattr(context.scene, "orthoface", None)
     if settings is not None:
         settings.model = obj
@@ -526,7 +438,7 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 @persistent
 def _forget_all_models(*_args):
     """load_post: a loaded file's models are decoded (and checked) afresh, never taken from the last file's."""
-    _CACHE.clear()
+    forget_all_models()
 
 
 def register():
@@ -538,4 +450,4 @@ def unregister():
     _unregister_classes()
     if _forget_all_models in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_forget_all_models)
-    _CACHE.clear()
+    forget_all_models()

@@ -171,4 +171,4 @@ def test_the_decoded_model_cache_does_not_grow_with_file_loads(saved, run_op, sc
     for _ in range(5):
         bpy.ops.wm.open_mainfile(filepath=str(path))
         model_ops.get_model(bpy.data.objects[model_name])
-    assert len(model_ops._CACHE) == 1
+    assert len(addon_module("operators.model_data")._CACHE) == 1

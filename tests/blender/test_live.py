@@ -242,7 +242,7 @@ def test_sparse_control_key_curves_are_sampled_at_the_take_frames(live, projecte
     controls = np.array([1.0, 60.0, 120.0])
     codes = np.full(3, blend_data.interpolation_code("BEZIER"), dtype=np.uint8)
     blend_data.write_keys(fcurve, controls, np.array([0.0, 1.0, 0.0]), codes, recalc_handles=True)
-    live.resync_snapshot(obj)                                        # what a curve fit does: snapshot := curves
+    addon_module("operators.snapshot").resync_snapshot(obj)          # what a curve fit does: snapshot := curves
     before = _curves(obj, blend_data, model.names)
     point = fcurve.keyframe_points[1]
     point.co = (60.0, 2.0)
@@ -368,7 +368,7 @@ def test_undo_and_redo_resync_the_snapshot_so_nothing_propagates_again(live, pro
 
 def test_a_file_load_turns_live_mode_off_and_forgets_its_state(live, projected):
     live.file_loaded()
-    assert not live.is_live(bpy.context.scene) and not live._states
+    assert not live.is_live(bpy.context.scene) and not addon_module("operators.snapshot").states
 
 
 def test_handlers_never_raise(live, projected, blend_data):
@@ -583,7 +583,7 @@ def test_propagating_into_a_control_key_curve_adds_keys_and_keeps_its_handles(li
     for point in fcurve.keyframe_points:
         point.handle_left_type = point.handle_right_type = 'FREE'
     fcurve.keyframe_points[1].handle_right = (70.0, 1.5)            # a hand-shaped handle
-    live.resync_snapshot(obj)
+    addon_module("operators.snapshot").resync_snapshot(obj)
     shape_before = blend_data.read_key_shape(fcurve)
     played_before = np.array([fcurve.evaluate(f) for f in FRAMES[FRAMES >= 60]])
     _edit(obj, blend_data, model, "jaw", FRAMES[9:12], 1.0)          # frames 10-12, in the first segment

@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 
 from core import synth
-from core.edits import EDIT_TOLERANCE, changed_values, changed_weights, detect_edits, edited_frames, regions_that_differ
+from core.edits import (
+    EDIT_TOLERANCE,
+    changed_values,
+    changed_weights,
+    detect_edits,
+    edited_frames,
+    flagged_regions,
+    regions_that_differ,
+)
 from core.model import OrthoBlendshapeModel
 
 
@@ -60,3 +68,14 @@ def test_nan_on_one_side_counts_as_changed_on_both_sides_not():
 def test_shapes_must_match():
     with pytest.raises(ValueError, match="shapes"):
         changed_values(np.zeros((2, 3)), np.zeros((3, 3)))
+
+
+def test_flagged_regions_names_each_region_with_a_flagged_component_once_in_model_order(model):
+    flags = np.zeros(len(model.names), bool)
+    assert flagged_regions(model, flags) == []
+    assert flagged_regions(model, np.zeros(0, bool)) == []
+    jaw, eye = model.region_components["jaw"], model.region_components["left_eye"]
+    flags[jaw[-1]] = True
+    flags[eye] = True                                  # every component of a region: still named once
+    assert flagged_regions(model, flags) == ["left_eye", "jaw"]
+    assert flagged_regions(model, np.ones(len(model.names), bool)) == model.region_names

@@ -42,3 +42,64 @@ def test_schema_does_not_import_bpy():
 def test_the_rule_checker_sees_imports():
     sample = REPO / "operators" / "base.py"
     assert "bpy" in imported_modules(sample) and "..schema" in imported_modules(sample)
+
+
+def operator_graph(operators: Path) -> dict[str, set[str]]:
+    """The import graph of the ``operators`` package: each module (a sub-package counts as one, its files
+    together) -> the sibling modules it imports anywhere in its files. Function-level (lazy) imports count, so a
+    cycle cannot hide behind one."""
+    def node(path: Path) -> str:
+        return path.relative_to(operators).parts[0].removesuffix(".py")
+
+    files = [p for p in operators.rglob("*.py") if p != operators / "__init__.py"]
+    names = {node(p) for p in files}
+    graph: dict[str, set[str]] = {name: set() for name in names}
+    for path in files:
+        depth = len(path.relative_to(operators).parts)          # 1: operators/x.py, 2: operators/pkg/y.py
+        for name in imported_modules(path):
+            level = len(name) - len(name.lstrip("."))
+            if level != depth:
+                continue                                        # not a sibling in operators/ (core, bpy, ...)
+            target = name.lstrip(".").split(".")[0]
+            if target in names and target != node(path):
+                graph[node(path)].add(target)
+    return graph
+
+
+def import_cycle(graph: dict[str, set[str]]) -> list[str]:
+    """A cycle of ``graph`` (module -> modules it imports) as a path that ends where it starts; [] if none."""
+    done, stack = set(), []
+
+    def visit(node):
+        if node in stack:
+            return [*stack[stack.index(node):], node]
+        if node in done:
+            return []
+        stack.append(node)
+        for child in sorted(graph.get(node, ())):
+            cycle = visit(child)
+            if cycle:
+                return cycle
+        stack.pop()
+        done.add(node)
+        return []
+
+    for start in sorted(graph):
+        cycle = visit(start)
+        if cycle:
+            return cycle
+    return []
+
+
+def test_the_cycle_finder_finds_cycles():
+    assert import_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+    assert import_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert import_cycle({"a": {"a"}}) == ["a", "a"]
+
+
+def test_the_operator_import_graph_is_acyclic_lazy_imports_included():
+    graph = operator_graph(REPO / "operators")
+    assert {"model", "backups", "snapshot", "model_data", "blend_data"} <= set(graph)
+    assert "snapshot" in graph["backups"] and "live" not in graph["backups"]     # the graph sees what it should
+    cycle = import_cycle(graph)
+    assert not cycle, "operators/ import cycle: " + " -> ".join(cycle)

@@ -282,3 +282,24 @@ def test_project_and_propagate_reject_bad_input():
         OrthoBlendshapeModel().project(positions)
     with pytest.raises(ValueError, match="missing the array"):
         OrthoBlendshapeModel.from_dict({"format_version": np.array(1)})
+
+
+def test_component_names_read_back_to_their_region(fitted):
+    assert model_module.component_name("left_eye", 2) == "left_eye.2"
+    assert model_module.component_region("left_eye.2") == "left_eye"
+    assert model_module.component_region("upper.lip.10") == "upper.lip"      # a dotted region name
+    for region, columns in fitted.region_components.items():
+        assert {model_module.component_region(fitted.names[k]) for k in columns} == {region}
+
+
+@pytest.mark.parametrize(("components", "needed"), [(1, 1), (3, 1), (4, 2), (6, 2), (7, 3)])
+def test_a_region_needs_a_marker_per_three_components(components, needed):
+    assert model_module.markers_needed(components) == needed
+
+
+def test_too_few_markers_lists_the_regions_that_cannot_be_fitted_in_order():
+    regions = {"jaw": ["J1", "J2"], "left_eye": ["E1"], "brow": ["B1", "B2", "B3"]}
+    assert model_module.too_few_markers(regions, 3) == {}
+    assert model_module.too_few_markers(regions, 4) == {"left_eye": 1}
+    assert list(model_module.too_few_markers(regions, 7)) == ["jaw", "left_eye"]         # brow has its 3
+    assert model_module.too_few_markers({"empty": []}, 1) == {"empty": 0}
