@@ -1,7 +1,7 @@
 """OrthoFace property groups. Registered first, unregistered last (see ``__init__.py``).
 
 * ``Scene.orthoface`` (:class:`OrthoFaceSceneSettings`): the active take and model, live mode, and the
-  build's options (:func:`build_options`, declared once for the operator, these settings and the panel).
+  build's options (:class:`BuildOptions`, declared once for the operator, these settings and the panel).
 * ``Object.orthoface`` (:class:`OrthoFaceModelSettings`) on a model object: one lock per region (locked regions
   are never changed by propagation), the propagation method, its strength and the edit falloff.
 
@@ -36,28 +36,26 @@ def _is_model_object(self, obj) -> bool:
     return schema.is_model_object(obj)
 
 
-def build_options() -> dict:
-    """The Build Model options, declared once: the operator's properties and the scene settings the Model panel
-    shows are both made from this."""
-    return {
-        "leaf_components": IntProperty(name="Per Region", default=3, min=1, max=30,
-                                       description="Blendshapes (PCA components) kept per region"),
-        "mid_components": IntProperty(name="Per Half", default=10, min=1, max=100,
-                                      description="Components of the upper-face and lower-face node PCAs "
-                                                  "(propagation)"),
-        "root_components": IntProperty(name="Whole Face", default=20, min=1, max=200,
-                                       description="Components of the whole-face node PCA (propagation)"),
-        "skip_gaps": BoolProperty(name="Skip Gap Frames", default=True,
-                                  description="Fit on the frames where every modelled marker is present "
-                                              "(otherwise a take with gaps is refused)"),
-    }
+class BuildOptions:
+    """Mixin: the Build Model options, declared once: the operator's properties and the scene settings the Model
+    panel shows both inherit them."""
+
+    leaf_components: IntProperty(name="Per Region", default=3, min=1, max=30,
+                                 description="Blendshapes (PCA components) kept per region")
+    mid_components: IntProperty(name="Per Half", default=10, min=1, max=100,
+                                description="Components of the upper-face and lower-face node PCAs (propagation)")
+    root_components: IntProperty(name="Whole Face", default=20, min=1, max=200,
+                                 description="Components of the whole-face node PCA (propagation)")
+    skip_gaps: BoolProperty(name="Skip Gap Frames", default=True,
+                            description="Fit on the frames where every modelled marker is present (otherwise a "
+                                        "take with gaps is refused)")
 
 
 #: The build options' names, in the order the Model panel shows them.
-BUILD_OPTION_NAMES = tuple(build_options())
+BUILD_OPTION_NAMES = tuple(BuildOptions.__annotations__)
 
 
-class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
+class OrthoFaceSceneSettings(BuildOptions, bpy.types.PropertyGroup):
     take: StringProperty(
         name="Active Take",
         description="Name of the take collection the OrthoFace tools work on (set by import)",
@@ -70,8 +68,6 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
                                                "Propagation operator): edits of sliders or weight curves "
                                                "propagate as you make them, honouring the region locks")
 
-
-OrthoFaceSceneSettings.__annotations__.update(build_options())
 
 _MODEL_ANNOTATIONS = {
     f"lock_{region}": BoolProperty(name=f"Lock {region.replace('_', ' ').title()}", default=False,

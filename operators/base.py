@@ -144,6 +144,12 @@ def find_model_object(context, name: str = ""):
     return _the_only(model_objects(), "model", "build one first", ModelError)
 
 
+def has_projection(obj) -> bool:
+    """Whether model object ``obj``'s stored projection belongs to its current build."""
+    return str(obj.get(schema.PROJECTION_TOKEN_KEY, "")) == str(obj.get(schema.TOKEN_KEY, "")) \
+        and schema.PROJECTION_KEY in obj
+
+
 def active_model_object(context):
     """The model object the panels show, or None (no error)."""
     try:
@@ -174,8 +180,14 @@ def take_poll(cls, context) -> bool:
 
 
 def projected_model_poll(cls, context) -> bool:
-    """A model object in the file, for operators that work on its projected weight curves."""
-    return model_poll(cls, context, "Build a model and project a take first")
+    """A model object in the file with a take projected onto its current build, for operators that work on
+    the projected weight curves."""
+    if not model_poll(cls, context, "Build a model and project a take first"):
+        return False
+    if not any(has_projection(obj) for obj in model_objects()):
+        cls.poll_message_set("Project a take onto the model first (Model panel: Project Take)")
+        return False
+    return True
 
 
 def model_poll(cls, context, message: str = "Build a model first") -> bool:

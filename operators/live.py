@@ -318,25 +318,37 @@ def _show_current_frame(key, state: snapshot.LiveState, frame: float) -> None:
     key.key_blocks.foreach_set("value", values)
 
 
-def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool = False,
-               curves_touched: bool = True, fix_curves: bool = False) -> PropagationResult:
-    """Detect and propagate the edits on model object ``obj`` (see the module docstring). ``incremental`` uses
-    the cached state when it is valid; ``curves_touched`` False (the depsgraph update did not touch the action:
-    a slider drag) skips reading the curves; ``refuse_raises`` makes a locked region's edit a ModelError (the
-    Propagate Edits button: nothing is changed then) instead of a refusal left as made (live mode);
-    ``fix_curves`` (live mode) first recomputes the handles of moved control keys (Fix Curves)."""
+@dataclass(frozen=True)
+class SyncOptions:
+    """How :func:`sync_model` runs. The defaults are a plain incremental sync (the benchmark's)."""
+
+    incremental: bool = True        # use the cached state when it is still valid (else the full path)
+    curves_touched: bool = True     # False: the depsgraph update did not touch the action (a slider drag), so
+                                    # the curves are not read
+    refuse_raises: bool = False     # a locked region's edit is a ModelError, nothing changed (Propagate Edits),
+                                    # instead of a refusal left as made (live mode)
+    fix_curves: bool = False        # first recompute the handles of moved control keys (Fix Curves; live mode)
+
+
+#: The Propagate Edits button: the full path; a locked region's edit refuses the whole propagation.
+PROPAGATE_BUTTON = SyncOptions(incremental=False, refuse_raises=True)
+
+
+def sync_model(obj, scene=None, options: SyncOptions = SyncOptions()) -> PropagationResult:
+    """Detect and propagate the edits on model object ``obj`` (see the module docstring), as ``options`` say;
+    ``scene`` (its current frame) lets a slider drag there count as an edit."""
     model = model_ops.get_model(obj)
     key = model_ops.model_key(obj)
     if key is None:
         raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
-    if fix_curves and curves_touched:
+    if options.fix_curves and options.curves_touched:
         # Moved control keys of a fitted curve: make it Catmull-Rom again (its moved key's neighbours get new
         # handles) before diffing, so exactly the frames the spline changed on propagate.
         curves_ops.fix_control_curves(obj)
-    state = snapshot.states.get(obj.session_uid) if incremental else None
+    state = snapshot.states.get(obj.session_uid) if options.incremental else None
     rows = None
     if snapshot.state_is_current(obj, state):
-        rows = _read_changes(state, model, key) if curves_touched else np.zeros(0, int)
+        rows = _read_changes(state, model, key) if options.curves_touched else np.zeros(0, int)
     if rows is None:
         state = snapshot.build_state(obj, model, key)
     snapshot.states[obj.session_uid] = state
@@ -356,7 +368,7 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     if locked_drag is not None and locked_drag.any():
         dragged_regions = {model_ops.component_region(model.names[c]) for c in np.flatnonzero(locked_drag)}
         refused = [r for r in model.region_names if r in dragged_regions or r in refused]
-    if refused and refuse_raises:
+    if refused and options.refuse_raises:
         raise ModelError(f"region '{refused[0]}' is both edited and locked: unlock it or undo its edit")
     sigma = model.standard_deviations
     threshold = model.naturalness_threshold
@@ -429,7 +441,7 @@ def _record_animator_edits(obj, frames, changed) -> None:
 def propagate_model_edits(obj) -> PropagationResult:
     """The Propagate Edits button: the full path; raises ModelError, having changed nothing, when there is
     nothing to compare against or a locked region was edited."""
-    return sync_model(obj, incremental=False, refuse_raises=True)
+    return sync_model(obj, options=PROPAGATE_BUTTON)
 
 
 class ORTHOFACE_OT_propagate_edits(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
@@ -555,7 +567,7 @@ def _propagate_live_edits(scene, depsgraph) -> None:
         return                           # a frame change or playback: the sliders follow the curves, no edit
     for obj, curves_touched in _touched_models(depsgraph):
         try:
-            result = sync_model(obj, scene, curves_touched=curves_touched, fix_curves=True)
+            result = sync_model(obj, scene, SyncOptions(curves_touched=curves_touched, fix_curves=True))
             threshold = model_ops.get_model(obj).naturalness_threshold
         except ModelError as error:
             last_live_message = f"Live propagation skipped '{obj.name}': {error}"
@@ -700,7 +712,7 @@ class ORTHOFACE_OT_resolve_refused_edit(OrthoFaceOperator, ModelProperty, bpy.ty
             raise ModelError(f"Model '{obj.name}' has no region '{self.region}'")
         if self.action == 'UNLOCK':
             setattr(obj.orthoface, f"lock_{self.region}", False)
-            result = sync_model(obj, context.scene, incremental=False)      # a held slider drag counts too
+            result = sync_model(obj, context.scene, SyncOptions(incremental=False))  # a held drag counts too
             self.report({'INFO'}, f"Unlocked {self.region}; {result.summary(obj.name)}")
         else:
             reverted = revert_region(obj, self.region, context.scene)

@@ -177,7 +177,7 @@ def _variance_text(model) -> str:
     return ", ".join(f"{node} {100 * model.variance_retained[node]:.0f}%" for node in model.hierarchy.internal)
 
 
-class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
+class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, props.BuildOptions, bpy.types.Operator):
     """Fit the orthogonal blendshape model (one PCA per region) to a take's region markers and make the model
     object: a mesh over the markers with one shape key per blendshape"""
     bl_idname = "orthoface.build_model"
@@ -187,7 +187,7 @@ class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, bpy.types.Operat
     name: StringProperty(name="Model Name", default="",
                          description="Name of the model object (empty: '<take> Model'); an existing model of "
                                      "that name is rebuilt in place")
-    # leaf/mid/root_components and skip_gaps: props.build_options(), added below the class
+    # leaf/mid/root_components and skip_gaps: from props.BuildOptions
 
     @classmethod
     def poll(cls, context):
@@ -297,8 +297,6 @@ def write_projection(plan: ProjectionPlan) -> None:
     obj[schema.PROJECTION_TOKEN_KEY] = str(obj[schema.TOKEN_KEY])
     obj[schema.PROJECTION_TAKE_KEY] = coll.name
 
-
-ORTHOFACE_OT_build_model.__annotations__.update(props.build_options())
 
 
 class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, bpy.types.Operator):

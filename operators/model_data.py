@@ -12,7 +12,7 @@ from .. import schema
 from ..core import planning
 from ..core.model import OrthoBlendshapeModel
 from . import blend_data
-from .base import ModelError
+from .base import ModelError, has_projection  # noqa: F401  (asked of model objects here, with the rest)
 
 _CACHE: dict[int, tuple[str, OrthoBlendshapeModel]] = {}
 
@@ -107,9 +107,3 @@ def widen_sliders(key, names, values) -> None:
     if changed.any():
         blend_data.set_key_block_ranges(key, [n for n, c in zip(names, changed, strict=True) if c],
                                         new_low[changed], new_high[changed])
-
-
-def has_projection(obj) -> bool:
-    """Whether ``obj``'s stored projection belongs to its current build."""
-    return str(obj.get(schema.PROJECTION_TOKEN_KEY, "")) == str(obj.get(schema.TOKEN_KEY, "")) \
-        and schema.PROJECTION_KEY in obj

@@ -491,3 +491,15 @@ def test_damaged_stored_data_is_refused_with_a_reason(demo, run_op, model_ops, s
     out = run_op(bpy.ops.orthoface.project_take, take=coll.name, model=obj.name)
     assert not out.finished and "unknown kind" in " ".join(out.messages("ERROR")), out
     assert scene_state() == before
+
+
+def test_operators_on_projected_curves_wait_for_a_projection(demo, run_op):
+    """Bake Markers (like Fit Curves, Propagate Edits, Write Report) is greyed out, saying what to do, until a
+    take is projected onto a model; building a model alone is not enough."""
+    _, coll = demo
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
+    assert not bpy.ops.orthoface.bake_markers.poll()
+    with pytest.raises(RuntimeError, match="Project a take onto the model first"):
+        bpy.ops.orthoface.bake_markers()
+    assert run_op(bpy.ops.orthoface.project_take, take=coll.name).finished
+    assert bpy.ops.orthoface.bake_markers.poll()
