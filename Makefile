@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 setup: $(STAMP)
 
 # Rebuilt only when the pins change, so repeated `make test` runs are quick.
-$(STAMP): requirements.txt
+$(STAMP): requirements.txt requirements-bundled.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
@@ -32,7 +32,7 @@ NO_PY313 = echo "$@: SKIPPED: no Python 3.13 found (tried PYTHON313=$(PYTHON313)
 
 # One venv per Blender version: $(call blender_venv,DIR,REQUIREMENTS,PYTHON); rebuilt only when the pins change.
 define blender_venv
-$(1)/.installed: $(2)
+$(1)/.installed: $(2) requirements-bundled.txt
 	test -x $(1)/bin/python || $(3) -m venv $(1)
 	$(1)/bin/python -m pip install --quiet --upgrade pip
 	$(1)/bin/python -m pip install --quiet -r $(2)
@@ -66,8 +66,9 @@ demo: setup
 bench: setup
 	$(PY) -m bench
 
-# Blender's own extension tool ships inside the bpy wheel and runs with plain Python.
-BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+# Blender's own extension tool ships inside the bpy wheel and runs with plain Python. Found in whatever Python
+# and Blender version the venv holds (expanded when a recipe runs, after `setup` made the venv).
+BLENDER_EXT = $(firstword $(wildcard $(VENV)/lib/python3*/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py))
 
 validate: setup
 	$(PY) $(BLENDER_EXT) validate .
@@ -76,12 +77,14 @@ validate: setup
 # 4.2-5.0, 3.13 for 5.1+). pip only downloads them; it installs nothing.
 WHEEL_PLATFORMS := manylinux_2_28_x86_64 macosx_14_0_arm64 macosx_10_14_x86_64 win_amd64
 WHEEL_PYTHONS := 3.11 3.13
+# The pins, from requirements-bundled.txt (the one place they are set).
+BUNDLED_PIN = $(shell grep -E '^$(1)==' requirements-bundled.txt)
 wheels: setup
 	mkdir -p wheels
-	$(PY) -m pip download --quiet --no-deps --dest wheels c3d==0.6.0
+	$(PY) -m pip download --quiet --no-deps --dest wheels $(call BUNDLED_PIN,c3d)
 	for python in $(WHEEL_PYTHONS); do for platform in $(WHEEL_PLATFORMS); do \
 	  $(PY) -m pip download --quiet --no-deps --only-binary=:all: --python-version $$python --implementation cp \
-	    --platform $$platform --dest wheels scipy==1.17.1 || exit 1; \
+	    --platform $$platform --dest wheels $(call BUNDLED_PIN,scipy) || exit 1; \
 	done; done
 
 # One installable zip per platform in dist/ (Edit > Preferences > Get Extensions > Install from Disk).

@@ -180,7 +180,7 @@ def bench_blender() -> list[Row]:
     if not all(path.exists() for path in paths):
         print(f"\n(Blender curves benchmark skipped: {SHARED_DATA / 'animface'} not found)")
         return []
-    from bench.headless import addon_module, bpy, enable_addon
+    from cli.headless import addon_module, bpy, enable_addon
 
     enable_addon()
     blend_data, model_ops = addon_module("operators.blend_data"), addon_module("operators.model")

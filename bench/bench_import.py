@@ -54,7 +54,7 @@ def fitted_growth(time_for, lengths):
 
 def _blender():
     """bpy with the add-on enabled as an extension, its mocap_files and take_data modules and its core."""
-    from bench.headless import addon_module, bpy, enable_addon
+    from cli.headless import addon_module, bpy, enable_addon
 
     enable_addon()
     return bpy, addon_module("operators.mocap_files"), addon_module("operators.take_data"), addon_module("core")

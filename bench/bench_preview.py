@@ -176,7 +176,7 @@ def blender_rows() -> list:
     import tempfile
     from pathlib import Path
 
-    from bench.headless import addon_module, bpy, enable_addon
+    from cli.headless import addon_module, bpy, enable_addon
 
     enable_addon()
     bpy.ops.wm.read_homefile(use_empty=True)

@@ -174,7 +174,7 @@ class _Job:
     """One run of the demo: the add-on's modules, the scene's take and model, and what was written so far."""
 
     def __init__(self, out: Path, echo, n_steps: int):
-        from bench.headless import addon_enabled, addon_module, bpy, enable_addon
+        from cli.headless import addon_enabled, addon_module, bpy, enable_addon
 
         if not addon_enabled():
             enable_addon()

@@ -1,5 +1,5 @@
 """Headless Blender (the PyPI ``bpy``) with OrthoFace enabled the way Blender enables an extension: used by
-``python -m cli`` and, through ``bench/headless.py``, by the tests, benchmarks and the demo.
+``python -m cli`` and by the tests, benchmarks and the demo.
 
 Importing this module points ``BLENDER_USER_RESOURCES`` at a private temporary folder *before* bpy loads (unless
 the caller set it already), so nothing reads or writes the developer's own Blender preferences. The add-on is

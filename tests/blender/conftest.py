@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from bench.headless import ADDON_MODULE, REPO_ROOT, addon_enabled, bpy, disable_addon, enable_addon  # noqa: F401
+from cli.headless import ADDON_MODULE, REPO_ROOT, addon_enabled, bpy, disable_addon, enable_addon  # noqa: F401
 from testdata import animface_path  # noqa: F401  (re-exported for this folder's tests)
 
 

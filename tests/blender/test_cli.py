@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 import pytest
 
-from bench.headless import REPO_ROOT, addon_module
+from cli.headless import REPO_ROOT, addon_module
 from testdata import animface_path
 
 SUBCOMMANDS = ("run", "import", "stabilize", "regions", "fill-gaps", "build", "project", "propagate", "fit-curves",

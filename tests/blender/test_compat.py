@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from bench.headless import bpy
+from cli.headless import bpy
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import import_and_project, scene_state
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 DAMAGED = "the stored model is damaged: rebuild it"
 
