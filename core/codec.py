@@ -96,3 +96,31 @@ def decode_array(name: str, entry: Mapping) -> np.ndarray:
 def decode_arrays(group: Mapping) -> dict[str, np.ndarray]:
     """The arrays encoded by :func:`encode_arrays`; every entry is validated (raises :class:`CodecError`)."""
     return {str(name): decode_array(str(name), group[name]) for name in group}
+
+
+# In-place use of stored groups (live mode updates a few rows, or tags a group, without rewriting it).
+
+def tag_entry(text: str) -> dict:
+    """A one-string entry (a tag added to a stored group) in the :func:`encode_array` format."""
+    return encode_array("tag", np.array([str(text)]))
+
+
+def tag_text(entry: Mapping) -> str | None:
+    """The string of a :func:`tag_entry`; None when the entry holds no string (a damaged tag matches nothing)."""
+    try:
+        array = decode_array("tag", entry)
+    except CodecError:
+        return None
+    return str(array.ravel()[0]) if array.dtype.kind == "U" and array.size else None
+
+
+def row_width(entry: Mapping) -> int | None:
+    """Columns of a stored (F, K) float64 entry (kind ``"f"``), whose rows can be overwritten in place (row ``r``
+    is ``data[r * K:(r + 1) * K]``); None for any other entry."""
+    try:
+        shape = _shape("entry", entry["shape"])
+        kind = str(entry["kind"])
+    except (CodecError, KeyError, TypeError):
+        return None
+    return shape[1] if kind == "f" and len(shape) == 2 else None
+

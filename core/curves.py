@@ -1,7 +1,7 @@
 """Animation curves in numpy: F-curve keys evaluated the way Blender evaluates them, and keys matched to frames.
 
 Interpolation codes are Blender's ``Keyframe.interpolation`` enum values (:data:`CONSTANT`, :data:`LINEAR`,
-:data:`BEZIER`; ``operators/blend_data.py`` checks them against Blender's RNA at import).
+:data:`BEZIER`; ``operators/blend_data/keys.py`` checks them against Blender's RNA at import).
 
 Bézier segments: an F-curve segment from key (x0, y0) to key (x3, y3) with the first key's right handle (x1, y1) and
 the second key's left handle (x2, y2) is a cubic Bézier in both x (time) and y (value). Blender first shortens a
@@ -99,6 +99,24 @@ def sort_keys(key_frames, *arrays):
         return (None, key_frames, *arrays)
     order = np.argsort(key_frames, kind="stable")
     return (order, key_frames[order], *(np.asarray(a)[order] for a in arrays))
+
+
+# New keys within this many decimals of a frame replace the old key there (Blender stores frames as float32).
+MERGE_DECIMALS = 4
+
+
+def merge_keys(old_frames, old_values, old_codes, frames, values, codes):
+    """Keys ``(frames, values, codes)`` merged into existing keys ``(old_frames, old_values, old_codes)``: a new key
+    on the frame of an old key (to :data:`MERGE_DECIMALS` decimals) replaces it, every other old key stays; the
+    result is sorted by frame (stable: on equal frames the old key first). Returns ``(frames, values, codes)``."""
+    old_frames = np.asarray(old_frames, np.float64)
+    frames = np.asarray(frames, np.float64)
+    keep = ~np.isin(np.round(old_frames, MERGE_DECIMALS), np.round(frames, MERGE_DECIMALS))
+    merged_frames = np.concatenate([old_frames[keep], frames])
+    merged_values = np.concatenate([np.asarray(old_values, np.float64)[keep], np.asarray(values, np.float64)])
+    merged_codes = np.concatenate([np.asarray(old_codes)[keep], np.asarray(codes)]).astype(np.asarray(codes).dtype)
+    order = np.argsort(merged_frames, kind="stable")
+    return merged_frames[order], merged_values[order], merged_codes[order]
 
 
 def evaluate_keys(frames, key_frames, key_values, codes, handles=None) -> tuple[np.ndarray, np.ndarray]:

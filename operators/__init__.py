@@ -17,6 +17,7 @@ MODULES = (
     "mocap_files",
     "regions",
     "model",
+    "bake",
     "live",
     "curves",
     "backups",

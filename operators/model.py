@@ -1,4 +1,5 @@
-"""The blendshape face model in Blender: build it from a take, project takes onto it, bake it back to markers.
+"""The blendshape face model in Blender: build it from a take and project takes onto it (baking it back to markers:
+:mod:`operators.bake`).
 
 Conventions
 -----------
@@ -21,8 +22,8 @@ on every sample frame of the take (Key datablock action, data path ``key_blocks[
 groups named by region) and stores in ``orthoface_projection``: the sample ``frames``, the per-frame
 ``residual`` (F, Mm, 3) = original − reconstruct(weights as written, float32-rounded) (on a frame with a gap,
 which gets no keys: the original markers, NaN where missing, and ``valid`` False), the take's markers the model
-does not use (``extra``, e.g. the reference markers) and the take's axes/rate. ``bake_markers`` samples the
-shape-key F-curves, converts values to weights and writes ``reconstruct(weights) + residual``
+does not use (``extra``, e.g. the reference markers) and the take's axes/rate. Bake Markers (:mod:`operators.bake`)
+samples the shape-key F-curves, converts values to weights and writes ``reconstruct(weights) + residual``
 (:func:`core.planning.reconstruct_take`): unedited weights give back the original take, edits move only what
 the weights move.
 """
@@ -36,7 +37,7 @@ from bpy.app.handlers import persistent
 from bpy.props import StringProperty
 
 from .. import props, schema
-from ..core import axes, mocap, planning, skin, storage
+from ..core import axes, planning, skin
 from ..core.model import OrthoBlendshapeModel, component_region, markers_needed, too_few_markers
 from . import backups, blend_data
 from . import regions as regions_ops
@@ -49,8 +50,6 @@ from .base import (
     find_model_object,
     find_take,
     model_poll,
-    object_mode_poll,
-    projected_model_poll,
     take_poll,
 )
 
@@ -71,10 +70,7 @@ from .model_data import (  # noqa: F401
     widen_sliders,
 )
 from .take_data import (
-    ImportPlan,
-    build_take,
     read_take_positions,
-    take_head,
     take_markers,
     take_rate,
     take_sample_frames,
@@ -339,95 +335,9 @@ class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, 
         return {'FINISHED'}
 
 
-# ----------------------------------------------------------------------------------------------------------
-# Bake
-
-@dataclass
-class BakePlan:
-    """The take a bake will create (``take``), from model object ``obj`` projected from take ``source``."""
-
-    obj: object
-    model: OrthoBlendshapeModel
-    take: ImportPlan
-    source: str
-    n_clamped: int = 0      # curve values past their slider range: baked as the viewport shows them, clamped
-
-
-def plan_bake(context, model_name: str, name: str) -> BakePlan:
-    """Evaluate the model's animation into marker positions; changes nothing. Raises ModelError."""
-    obj = find_model_object(context, model_name)
-    model = get_model(obj)
-    data = checked_stored(obj, schema.PROJECTION_KEY, storage.check_projection, model) \
-        if has_projection(obj) else None
-    if data is None:
-        raise ModelError(f"Model '{obj.name}' has no projected take to bake: run Project Take first")
-    key = model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
-    frames = data["frames"]
-    # What Blender displays: each curve clamped to its shape key's slider range.
-    keyed = blend_data.read_shape_key_values(key, model.names, frames)
-    shown = planning.displayed_values(keyed, *slider_ranges(key, model.names))
-    n_clamped = int((np.abs(shown - keyed) > 0).sum())
-    weights = model.values_to_weights(shown)
-    labels = [str(s) for s in data["labels"]]
-    try:
-        positions = planning.reconstruct_take(model, weights, data["valid"], data["residual"], labels,
-                                              [str(s) for s in data["extra_labels"]], data["extra"])
-    except ValueError as error:
-        raise ModelError(f"The projection stored in '{obj.name}' does not match its model: {error}") from error
-    up_axis, scale = str(data["up_axis"]), float(data["scale"])
-    source = str(obj.get(schema.PROJECTION_TAKE_KEY, obj.name))
-    take = mocap.Take(labels=labels, positions=axes.to_file(positions, up_axis, scale),
-                      rate=float(data["rate"]), first_frame=int(data["first_frame"]), source_units="m",
-                      source_path="")
-    plan = ImportPlan(name=name or f"{source} Baked", take=take, positions=positions, frames=frames,
-                      frame_step=float(data["frame_step"]), up_axis=up_axis, scale=scale, scene_fps=None)
-    return BakePlan(obj=obj, model=model, take=plan, source=source, n_clamped=n_clamped)
-
-
-class ORTHOFACE_OT_bake_markers(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Bake the model's current animation (its shape-key keys, edits included) into a new take of marker
-    empties, ready to export"""
-    bl_idname = "orthoface.bake_markers"
-    bl_label = "Bake Markers"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    name: StringProperty(name="Take Name", default="", description="Name of the new take (empty: '<take> Baked')")
-
-    @classmethod
-    def poll(cls, context):
-        return object_mode_poll(cls, context) and projected_model_poll(cls, context)
-
-    def run(self, context):
-        bake = plan_bake(context, self.model, self.name)
-        settings = getattr(context.scene, "orthoface", None)
-        active = settings.take if settings is not None else ""
-        coll = build_take(context, bake.take)
-        if settings is not None:
-            settings.take = active          # keep working on the source take; the bake is for export
-        source = bpy.data.collections.get(bake.source)
-        if source is not None:
-            regions = {schema.marker_label(m): schema.marker_region(m) for m in take_markers(source)}
-            for marker in take_markers(coll):
-                regions_ops.set_marker_region(marker, regions.get(schema.marker_label(marker), ""))
-        schema.set_take_fields(coll, baked_from=bake.obj.name)
-        if source is not None and take_head(source) is not None:
-            schema.set_take_fields(coll, head_take=source.name)  # in the source's stabilised frame: share its head
-        bake.obj[schema.LAST_BAKE_KEY] = coll.name
-        take = bake.take.take
-        if bake.n_clamped:
-            self.report({'WARNING'}, f"{bake.n_clamped} curve value(s) of '{bake.obj.name}' are past their "
-                                     f"shape key's slider range: baked clamped, as the viewport shows them")
-        self.report({'INFO'}, f"Baked '{bake.obj.name}' into take '{coll.name}': {take.n_markers} markers, "
-                              f"{take.n_frames} frames")
-        return {'FINISHED'}
-
-
 classes = (
     ORTHOFACE_OT_build_model,
     ORTHOFACE_OT_project_take,
-    ORTHOFACE_OT_bake_markers,
 )
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)

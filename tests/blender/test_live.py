@@ -492,7 +492,7 @@ def test_an_edit_within_the_limit_widens_its_slider_so_the_viewport_and_bake_sho
     np.testing.assert_allclose(shown, curves[59], rtol=1e-6, atol=1e-6)   # the viewport shows the curves
     assert shown[k] == pytest.approx(keyed, rel=1e-6)
     assert run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="baked").finished
-    plan = model_ops.plan_bake(bpy.context, obj.name, "again")
+    plan = addon_module("operators.bake").plan_bake(bpy.context, obj.name, "again")
     assert plan.n_clamped == 0
     coll = bpy.data.collections["baked"]
     markers = take_data.take_markers(coll)

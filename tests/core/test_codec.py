@@ -49,3 +49,24 @@ def test_damaged_entries_are_refused_with_their_name(entry, problem):
         decode_arrays({"residual": entry})
     assert "'residual'" in str(error.value)
     assert isinstance(error.value, ValueError)
+
+
+def test_a_tag_round_trips_in_the_codec_format_and_a_damaged_one_reads_as_none():
+    from core.codec import decode_array, tag_entry, tag_text
+    entry = tag_entry("3f9a")
+    assert entry == {"kind": "s", "shape": "1", "data": ["3f9a"]}
+    assert decode_array("tag", entry).tolist() == ["3f9a"] and tag_text(entry) == "3f9a"
+    assert tag_text({"kind": "s", "shape": "0", "data": []}) is None                 # holds no string
+    assert tag_text({"kind": "f", "shape": "1", "data": [1.0]}) is None              # not a string
+    assert tag_text({"kind": "s", "shape": "2", "data": ["a"]}) is None              # damaged
+    assert tag_text({"shape": "1"}) is None
+
+
+def test_row_width_is_the_columns_of_a_float64_matrix_only():
+    from core.codec import encode_array, row_width
+    assert row_width(encode_array("w", np.zeros((5, 3)))) == 3
+    assert row_width(encode_array("w", np.zeros((5, 3), np.float32))) is None        # f4: not rewritten in place
+    assert row_width(encode_array("w", np.zeros(5))) is None
+    assert row_width(encode_array("w", np.zeros((5, 3), int))) is None
+    assert row_width({"kind": "f", "shape": "5,x", "data": []}) is None
+    assert row_width({"data": []}) is None

@@ -153,3 +153,22 @@ def test_mixed_segments_each_take_their_own_path(monkeypatch):
     fast = bezier_values(*args)
     _bisection_only(monkeypatch)
     np.testing.assert_allclose(fast, bezier_values(*args), rtol=0, atol=1e-9)
+
+
+def test_merged_keys_replace_old_keys_on_their_frames_and_come_out_sorted():
+    from core.curves import merge_keys
+    frames, values, codes = merge_keys([1.0, 2.0, 5.0], [10.0, 20.0, 50.0], np.array([1, 1, 1], np.uint8),
+                                       [5.00001, 3.0], [-5.0, -3.0], np.array([0, 2], np.uint8))
+    assert frames.tolist() == [1.0, 2.0, 3.0, 5.00001]          # 5.00001 replaced 5.0 (same frame to 1e-4)
+    assert values.tolist() == [10.0, 20.0, -3.0, -5.0]
+    assert codes.tolist() == [1, 1, 2, 0] and codes.dtype == np.uint8
+
+
+def test_merging_into_no_keys_or_nothing_new():
+    from core.curves import merge_keys
+    frames, values, _ = merge_keys([], [], np.zeros(0, np.uint8), [2.0, 1.0], [2.0, 1.0], np.ones(2, np.uint8))
+    assert frames.tolist() == [1.0, 2.0] and values.tolist() == [1.0, 2.0]
+    frames, values, _ = merge_keys([1.0, 3.0], [1.0, 3.0], np.ones(2, np.uint8), [], [], np.zeros(0, np.uint8))
+    assert frames.tolist() == [1.0, 3.0] and values.tolist() == [1.0, 3.0]
+    frames, _, _ = merge_keys([1.0, 1.5], [0.0, 0.0], np.ones(2, np.uint8), [1.49999], [9.0], np.ones(1, np.uint8))
+    assert frames.tolist() == [1.0, 1.49999]               # 1.49999 is 1.5 to 4 decimals: replaces it

@@ -1,43 +1,16 @@
-"""The only bpy <-> numpy adapters of OrthoFace: F-curves, actions, slots and channelbags, in bulk.
+"""Keys of one F-curve, read and written in bulk (``foreach_get``/``foreach_set``), their handles, sampling
+curves at frames, and the marker empties' location curves as (F, M, 3) arrays."""
 
-Every read and write of animation data in the add-on goes through this module, so there is one place that
-knows the two action APIs Blender has had since 4.2:
-
-* **legacy** (Blender 4.2 / 4.3): ``action.fcurves`` and ``action.groups``; one action per animated ID.
-* **layered** (Blender 4.4+, the only one in 5.0): an action holds *slots*; an ID plays one slot
-  (``anim_data.action_slot``); the slot's F-curves live in a *channelbag* of the action's first keyframe strip
-  (``compat.ensure_channelbag``). Several IDs may share one action, each with its own slot.
-
-Rules kept here:
-
-* Bulk only: keys are written with ``keyframe_points.add(n)`` + ``foreach_set("co")`` (+ ``"interpolation"``)
-  and read with ``foreach_get``; never ``keyframe_insert`` or a Python loop over keys.
-* Interpolation codes are written as ``uint8`` arrays: that matches Blender's raw storage and takes Blender's
-  fast path (an ``int32`` array is ~20x slower there).
-* ``fcurve.update()`` (sort + handle recalculation, about twice the cost of writing ``co``) is called only when it
-  is needed: when the keys are not strictly increasing in frame, or use BEZIER (or easing) interpolation. Keys that
-  are sorted, unique and LINEAR/CONSTANT are evaluated by Blender without looking at their handles (this is what
-  Blender's own ``anim_utils`` baking does); their handles are left at Blender's defaults and are recalculated by
-  Blender's editors as soon as a key is edited. Pass ``recalc_handles=True`` to force the update.
-* Frames and values cross as float64 numpy arrays; Blender stores both as float32.
-"""
-
-import contextlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
-from ..core import codec, curves
-from . import compat
+from ...core import curves
+from .actions import ensure_action, ensure_fcurve, fcurve_collection
 
-# ----------------------------------------------------------------------------------------------------------
-# Version compatibility
-
-#: True on Blender 4.4+ (slotted, layered actions); False on 4.2/4.3 (``Action.fcurves`` only). 4.4/4.5 also
-#: keep ``Action.fcurves`` as a compatibility proxy; we use slots wherever they exist. Version checks: compat.
-LAYERED_ACTIONS: bool = compat.LAYERED_ACTIONS
+# Interpolation codes
 
 _INTERPOLATION = {item.identifier: item.value
                   for item in bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items}
@@ -55,100 +28,6 @@ def interpolation_code(name: str | int) -> int:
         return _INTERPOLATION[name]
     except KeyError:
         raise ValueError(f"unknown keyframe interpolation {name!r}; one of {sorted(_INTERPOLATION)}") from None
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Actions, slots, channelbags
-
-def ensure_action(id_data, name: str | None = None, *, action=None):
-    """The action that animates ``id_data``, created and assigned if there is none.
-
-    ``name`` names a new action (default: the ID's name). ``action`` assigns that existing action instead of
-    creating one: on layered builds several IDs can share it, each getting its own slot; on legacy builds an
-    action animates one ID, so pass ``action`` there only for a fresh action.
-    On layered builds the ID always ends with a slot assigned (a new one, named after the ID, if needed).
-    """
-    anim_data = id_data.animation_data or id_data.animation_data_create()
-    if anim_data.action is None:
-        if action is None:
-            action = bpy.data.actions.new(name or id_data.name)
-            if not LAYERED_ACTIONS and "id_root" in action.bl_rna.properties:
-                action.id_root = id_data.id_type
-        anim_data.action = action
-    action = anim_data.action
-    if LAYERED_ACTIONS:
-        slot = anim_data.action_slot
-        if slot is None or (hasattr(slot, "users") and any(user != id_data for user in slot.users())):
-            slot = action.slots.new(id_type=id_data.id_type, name=id_data.name)
-            anim_data.action_slot = slot
-    return action
-
-
-def channelbag(id_data, create: bool = False):
-    """Layered builds: the channelbag of ``id_data``'s assigned action and slot (None if there is none and
-    ``create`` is False). Legacy builds: None."""
-    if not LAYERED_ACTIONS:
-        return None
-    anim_data = id_data.animation_data
-    if create:
-        ensure_action(id_data)
-        anim_data = id_data.animation_data
-        return compat.ensure_channelbag(anim_data.action, anim_data.action_slot)
-    if anim_data is None or anim_data.action is None or anim_data.action_slot is None:
-        return None
-    for layer in anim_data.action.layers:
-        for strip in layer.strips:
-            bag = strip.channelbag(anim_data.action_slot)
-            if bag is not None:
-                return bag
-    return None
-
-
-def fcurve_collection(id_data, create: bool = False):
-    """The F-curve collection that animates ``id_data``: ``action.fcurves`` (legacy) or the channelbag's
-    ``fcurves`` (layered). None when the ID has no animation and ``create`` is False."""
-    if LAYERED_ACTIONS:
-        bag = channelbag(id_data, create=create)
-        return None if bag is None else bag.fcurves
-    anim_data = id_data.animation_data
-    if create:
-        ensure_action(id_data)
-        anim_data = id_data.animation_data
-    if anim_data is None or anim_data.action is None:
-        return None
-    return anim_data.action.fcurves
-
-
-def find_fcurve(id_data, data_path: str, index: int = 0):
-    """The F-curve of ``data_path[index]`` on ``id_data``, or None."""
-    fcurves = fcurve_collection(id_data)
-    if fcurves is None:
-        return None
-    return fcurves.find(data_path, index=index)
-
-
-def ensure_fcurve(id_data, data_path: str, index: int = 0, group: str = ""):
-    """The F-curve of ``data_path[index]`` on ``id_data``, created (in channel group ``group``) if missing."""
-    fcurves = fcurve_collection(id_data, create=True)
-    fcurve = fcurves.find(data_path, index=index)
-    if fcurve is None:
-        if LAYERED_ACTIONS:
-            fcurve = compat.new_channelbag_fcurve(channelbag(id_data), data_path, index, group)
-        else:
-            fcurve = fcurves.new(data_path, index=index, action_group=group)
-    return fcurve
-
-
-def remove_fcurves(id_data, data_paths: Iterable[str] | None = None) -> int:
-    """Remove ``id_data``'s F-curves of the given data paths (all when None). Returns how many."""
-    fcurves = fcurve_collection(id_data)
-    if fcurves is None:
-        return 0
-    wanted = None if data_paths is None else set(data_paths)
-    doomed = [fc for fc in fcurves if wanted is None or fc.data_path in wanted]
-    for fcurve in doomed:
-        fcurves.remove(fcurve)
-    return len(doomed)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -175,14 +54,9 @@ def write_keys(fcurve, frames, values, interpolation="LINEAR", *, replace: bool 
             raise ValueError(f"write_keys: {codes.size} interpolation codes for {frames.size} keys")
     points = fcurve.keyframe_points
     if not replace and len(points):
-        # Merge in numpy: new keys replace old keys on the same frame; the result is sorted.
-        old_co, old_codes = _read_co(points), _read_codes(points)
-        keep = ~np.isin(np.round(old_co[:, 0], 4), np.round(frames, 4))
-        frames = np.concatenate([old_co[keep, 0], frames])
-        values = np.concatenate([old_co[keep, 1], values])
-        codes = np.concatenate([old_codes[keep], codes])
-        order = np.argsort(frames, kind="stable")
-        frames, values, codes = frames[order], values[order], codes[order]
+        old_co = _read_co(points)
+        frames, values, codes = curves.merge_keys(old_co[:, 0], old_co[:, 1], _read_codes(points), frames, values,
+                                                  codes)
     if len(points):
         points.clear()
     if frames.size == 0:
@@ -469,137 +343,8 @@ def key_frame_span(objects: Sequence, data_path: str = "location") -> tuple[floa
     return None if lo > hi else (float(lo), float(hi))
 
 
-# ----------------------------------------------------------------------------------------------------------
-# Clean-up
-
-def remove_ids(ids: Iterable) -> None:
-    """Remove the given data-blocks (objects, collections, actions, ...) that still exist, e.g. to undo a
-    half-made import. Missing or already-removed IDs are skipped."""
-    for id_data in list(ids)[::-1]:
-        try:
-            collection = getattr(bpy.data, _BPY_DATA[type(id_data).__name__])
-        except (KeyError, ReferenceError):
-            continue
-        with contextlib.suppress(ReferenceError, RuntimeError):     # already removed
-            collection.remove(id_data)
-
-
-_BPY_DATA = {"Object": "objects", "Collection": "collections", "Action": "actions", "Mesh": "meshes",
-             "Text": "texts"}
-
-
-# ==========================================================================================================
-# Face model section (owned by operators/model.py): shape-key F-curves, mesh and shape-key coordinates in bulk,
-# and plain arrays stored in ID properties. Same rules as above: bulk foreach_get/foreach_set only.
-
-def shape_key_data_path(name: str) -> str:
-    """``key_blocks["<name>"].value``: the data path of a shape key's value on its Key datablock."""
-    return f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
-
-
-def write_shape_key_values(key, names: Sequence[str], frames, values, groups: Sequence[str], *,
-                           action_name: str | None = None) -> list:
-    """Key the shape-key values ``values`` (F, K) at ``frames`` (F,) on the Key datablock ``key``, one F-curve per
-    name (channel group ``groups[k]``), in bulk. NaN values get no key. Returns the F-curves."""
-    frames = np.asarray(frames, dtype=np.float64).ravel()
-    values = np.asarray(values, dtype=np.float64)
-    if values.shape != (frames.size, len(names)):
-        raise ValueError(f"write_shape_key_values: values {values.shape} do not match "
-                         f"{frames.size} frames x {len(names)} shape keys")
-    specs = []
-    for k, name in enumerate(names):
-        column = values[:, k]
-        valid = ~np.isnan(column)
-        specs.append(FCurveSpec(shape_key_data_path(name), 0, frames[valid], column[valid], groups[k]))
-    return write_fcurves(key, specs, action_name=action_name)
-
-
-def read_shape_key_values(key, names: Sequence[str], frames) -> np.ndarray:
-    """(F, K) values of the shape keys ``names`` at ``frames``: the F-curves sampled in bulk
-    (:func:`sample_fcurves`); a key without an F-curve (or without keys) holds its current value."""
-    frames = np.asarray(frames, dtype=np.float64).ravel()
-    out = sample_fcurves(key, [(shape_key_data_path(name), 0) for name in names], frames)
-    for k, name in enumerate(names):
-        if np.isnan(out[:, k]).all():
-            block = key.key_blocks.get(name)
-            out[:, k] = block.value if block is not None else np.nan
-    return out
-
-
-def set_mesh_geometry(mesh, positions, triangles=None) -> None:
-    """Fill an empty ``mesh`` with vertices ``positions`` (N, 3) and triangle faces ``triangles`` (T, 3), in bulk."""
-    positions = np.asarray(positions, dtype=np.float32).reshape(-1, 3)
-    triangles = np.zeros((0, 3), dtype=np.int32) if triangles is None else \
-        np.asarray(triangles, dtype=np.int32).reshape(-1, 3)
-    mesh.vertices.add(positions.shape[0])
-    mesh.vertices.foreach_set("co", positions.ravel())
-    if triangles.shape[0]:
-        mesh.loops.add(triangles.size)
-        mesh.loops.foreach_set("vertex_index", triangles.ravel())
-        mesh.polygons.add(triangles.shape[0])
-        mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
-        mesh.polygons.foreach_set("loop_total", np.full(triangles.shape[0], 3, dtype=np.int32))
-    mesh.update(calc_edges=True)
-    mesh.validate(verbose=False)
-
-
-def vertex_positions(mesh) -> np.ndarray:
-    """(N, 3) float64 vertex coordinates of ``mesh``, in bulk."""
-    buffer = np.empty(3 * len(mesh.vertices), dtype=np.float32)
-    mesh.vertices.foreach_get("co", buffer)
-    return buffer.reshape(-1, 3).astype(np.float64)
-
-
-def add_shape_keys(obj, names: Sequence[str], coordinates, *, slider_min: float = -5.0,
-                   slider_max: float = 5.0) -> list:
-    """Give ``obj`` (a mesh object without shape keys) a Basis and one shape key per name, the key's vertex
-    coordinates ``coordinates[k]`` (K, N, 3) written in bulk. Returns the new key blocks (Basis excluded)."""
-    coordinates = np.asarray(coordinates, dtype=np.float32)
-    obj.shape_key_add(name="Basis", from_mix=False)
-    blocks = []
-    for k, name in enumerate(names):
-        block = obj.shape_key_add(name=name, from_mix=False)
-        block.data.foreach_set("co", coordinates[k].ravel())
-        block.slider_min, block.slider_max = slider_min, slider_max
-        block.value = 0.0
-        blocks.append(block)
-    obj.data.update()
-    return blocks
-
-
-def shape_key_coordinates(block) -> np.ndarray:
-    """(N, 3) float64 coordinates of a shape key block, in bulk."""
-    buffer = np.empty(3 * len(block.data), dtype=np.float32)
-    block.data.foreach_get("co", buffer)
-    return buffer.reshape(-1, 3).astype(np.float64)
-
-
-# Arrays in ID properties: the plain encoding of core.codec (never pickle), validated when read back.
-
-def store_arrays(id_data, key: str, arrays) -> None:
-    """Store a mapping of plain numpy arrays (numbers or strings, any shape) under ``id_data[key]``
-    (:func:`core.codec.encode_arrays`), replacing whatever was there."""
-    group = codec.encode_arrays(arrays)
-    if key in id_data:
-        del id_data[key]
-    id_data[key] = group
-
-
-def load_arrays(id_data, key: str) -> dict[str, np.ndarray] | None:
-    """The arrays stored by :func:`store_arrays` under ``id_data[key]`` (None if there are none); raises
-    :class:`core.codec.CodecError` (a ValueError) when the stored data is damaged."""
-    group = id_data.get(key)
-    if group is None:
-        return None
-    if not hasattr(group, "keys"):
-        raise codec.CodecError(f"'{key}' on '{id_data.name}' is not a group of arrays")
-    # Entries are passed as they are: numeric IDPropertyArrays convert to numpy in bulk, without Python lists.
-    return codec.decode_arrays({name: group[name] for name in group.keys()})  # noqa: SIM118 -- IDPropertyGroup
-
-
-# ==========================================================================================================
-# Live propagation section (owned by operators/live.py): the incremental read/write of a few keys, in bulk
-# where the data is large and key by key only where a handful changed.
+# Live propagation: the incremental read/write of a few keys, in bulk where the data is large and key by key
+# only where a handful changed.
 
 def read_co_into(fcurve, buffer: np.ndarray) -> np.ndarray:
     """Fill the preallocated float32 ``buffer`` (2 × number of keys) with ``fcurve``'s key ``co`` (frame, value,
@@ -645,90 +390,3 @@ def insert_keys(fcurve, frames, values) -> None:
                             strict=True):
         points.insert(frame, value, options={'FAST'})
     fcurve.update()
-
-
-def key_block_values(key, buffer: np.ndarray | None = None) -> np.ndarray:
-    """Every key block's current ``value`` (float32, Basis first) in one ``foreach_get``."""
-    blocks = key.key_blocks
-    if buffer is None or buffer.size != len(blocks):
-        buffer = np.empty(len(blocks), dtype=np.float32)
-    blocks.foreach_get("value", buffer)
-    return buffer
-
-
-def key_block_ranges(key) -> tuple[np.ndarray, np.ndarray]:
-    """``(slider_min, slider_max)`` of every key block (Basis first), in bulk: Blender clamps ``value`` to them."""
-    blocks = key.key_blocks
-    low, high = np.empty(len(blocks), dtype=np.float32), np.empty(len(blocks), dtype=np.float32)
-    blocks.foreach_get("slider_min", low)
-    blocks.foreach_get("slider_max", high)
-    return low.astype(np.float64), high.astype(np.float64)
-
-
-def set_key_block_ranges(key, names: Sequence[str], low, high) -> None:
-    """Set the ``slider_min``/``slider_max`` of the key blocks ``names`` (only those that differ)."""
-    for name, lo, hi in zip(names, np.asarray(low, np.float64).tolist(), np.asarray(high, np.float64).tolist(),
-                            strict=True):
-        block = key.key_blocks[name]
-        if lo < block.slider_max:            # Blender keeps slider_min below slider_max: set the safe one first
-            block.slider_min, block.slider_max = lo, hi
-        else:
-            block.slider_max, block.slider_min = hi, lo
-
-
-def stored_array_entry(id_data, key: str, name: str):
-    """The raw ID-property data array of entry ``name`` stored by :func:`store_arrays` under ``id_data[key]``
-    (None if absent): for in-place row updates of a large array (:func:`update_stored_rows`)."""
-    group = id_data.get(key)
-    if group is None or name not in group:
-        return None
-    return group[name]["data"]
-
-
-def update_stored_rows(id_data, key: str, name: str, rows: np.ndarray, values: np.ndarray) -> bool:
-    """Overwrite rows ``rows`` of the (F, K) float array ``name`` stored under ``id_data[key]``, in place (slice
-    assignments on the ID-property array: O(rows), not O(F)). Returns False (nothing written) when the stored
-    entry is missing or not a float array of that width."""
-    group = id_data.get(key)
-    if group is None or name not in group:
-        return False
-    entry = group[name]
-    shape = [int(d) for d in str(entry["shape"]).split(",") if d != ""]
-    values = np.asarray(values, dtype=np.float64)
-    if str(entry["kind"]) != "f" or len(shape) != 2 or values.ndim != 2 or values.shape[1] != shape[1]:
-        return False
-    data, width = entry["data"], shape[1]
-    for row, value in zip(np.asarray(rows, dtype=np.int64).tolist(), values, strict=True):
-        data[row * width:(row + 1) * width] = value.tolist()
-    return True
-
-
-def set_stored_tag(id_data, key: str, name: str, text: str) -> bool:
-    """Add (or replace) a one-string entry ``name`` in the group stored under ``id_data[key]``, in the codec's own
-    format, without rewriting the rest. Returns False if there is no such group. Whoever rewrites the group with
-    :func:`store_arrays` drops the tag: live mode uses that to notice a snapshot written by someone else."""
-    group = id_data.get(key)
-    if group is None:
-        return False
-    group[name] = {"kind": "s", "shape": "1", "data": [text]}
-    return True
-
-
-def stored_tag(id_data, key: str, name: str) -> str | None:
-    """The string set by :func:`set_stored_tag` (None if absent)."""
-    group = id_data.get(key)
-    if group is None or name not in group:
-        return None
-    data = group[name]["data"]
-    return str(data[0]) if len(data) else None
-
-
-def assign_action(id_data, action) -> None:
-    """Animate ``id_data`` with ``action``; on layered builds with the action's slot for that ID type (its first
-    one: a copied weights action has exactly one), so the curves it holds apply."""
-    anim_data = id_data.animation_data or id_data.animation_data_create()
-    anim_data.action = action
-    if LAYERED_ACTIONS and anim_data.action_slot is None:
-        slots = [slot for slot in action.slots if slot.target_id_type in (id_data.id_type, 'UNSPECIFIED')]
-        if slots:
-            anim_data.action_slot = slots[0]
