@@ -1,4 +1,5 @@
-"""The blendshape face model in Blender: build it from a take, project takes onto it, bake it back to markers.
+"""The blendshape face model in Blender: build it from a take and project takes onto it (baking it back to markers:
+:mod:`operators.bake`).
 
 Conventions
 -----------
@@ -21,8 +22,8 @@ on every sample frame of the take (Key datablock action, data path ``key_blocks[
 groups named by region) and stores in ``orthoface_projection``: the sample ``frames``, the per-frame
 ``residual`` (F, Mm, 3) = original − reconstruct(weights as written, float32-rounded) (on a frame with a gap,
 which gets no keys: the original markers, NaN where missing, and ``valid`` False), the take's markers the model
-does not use (``extra``, e.g. the reference markers) and the take's axes/rate. ``bake_markers`` samples the
-shape-key F-curves, converts values to weights and writes ``reconstruct(weights) + residual``
+does not use (``extra``, e.g. the reference markers) and the take's axes/rate. Bake Markers (:mod:`operators.bake`)
+samples the shape-key F-curves, converts values to weights and writes ``reconstruct(weights) + residual``
 (:func:`core.planning.reconstruct_take`): unedited weights give back the original take, edits move only what
 the weights move.
 """
@@ -36,8 +37,8 @@ from bpy.app.handlers import persistent
 from bpy.props import StringProperty
 
 from .. import props, schema
-from ..core import axes, mocap, planning, skin, storage
-from ..core.model import OrthoBlendshapeModel
+from ..core import axes, planning, skin
+from ..core.model import OrthoBlendshapeModel, component_region, markers_needed, too_few_markers
 from . import backups, blend_data
 from . import regions as regions_ops
 from .base import (
@@ -49,123 +50,31 @@ from .base import (
     find_model_object,
     find_take,
     model_poll,
-    object_mode_poll,
-    projected_model_poll,
     take_poll,
 )
+
+# The model-data lookups live in model_data (the hub every model operator imports); re-exported here for the
+# callers that reach them as ``model_ops.get_model`` and friends (``component_region`` is core.model's).
+from .model_data import (  # noqa: F401
+    check_displayable,
+    checked_stored,
+    damaged,
+    forget_all_models,
+    forget_model,
+    get_model,
+    has_projection,
+    load_stored,
+    model_key,
+    remember_model,
+    slider_ranges,
+    widen_sliders,
+)
 from .take_data import (
-    ImportPlan,
-    build_take,
     read_take_positions,
-    take_head,
     take_markers,
     take_rate,
     take_sample_frames,
 )
-
-_CACHE: dict[int, tuple[str, OrthoBlendshapeModel]] = {}
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Model objects, storage and cache
-
-def damaged(obj, error) -> ModelError:
-    """The one message for damaged stored data, whatever the damage (named after it)."""
-    detail = str(error).removeprefix("stored model is damaged: ")
-    return ModelError(f"'{obj.name}': the stored model is damaged: rebuild it ({detail})")
-
-
-def load_stored(obj, key: str) -> dict | None:
-    """The arrays stored under ``obj[key]`` (None if absent); damaged data is a ModelError naming it."""
-    try:
-        return blend_data.load_arrays(obj, key)
-    except ValueError as error:
-        raise damaged(obj, f"{key}: {error}") from error
-
-
-def get_model(obj) -> OrthoBlendshapeModel:
-    """The fitted model stored in ``obj``, decoded once and cached by session UID and build token."""
-    token = str(obj.get(schema.TOKEN_KEY, ""))
-    cached = _CACHE.get(obj.session_uid)
-    if cached is not None and cached[0] == token:
-        return cached[1]
-    data = load_stored(obj, schema.MODEL_KEY)
-    if data is None:
-        raise ModelError(f"Object '{obj.name}' holds no stored model")
-    try:
-        model = OrthoBlendshapeModel.from_dict(data)
-    except ValueError as error:
-        raise damaged(obj, error) from error
-    _remember(obj, token, model)
-    return model
-
-
-def _remember(obj, token: str, model: OrthoBlendshapeModel) -> None:
-    """Cache ``model`` for ``obj``, dropping the entries of objects that are gone (another file was loaded, the
-    object was deleted): the cache never holds more than the file's models."""
-    alive = {other.session_uid for other in bpy.data.objects if schema.is_model_object(other)}
-    for uid in [uid for uid in _CACHE if uid not in alive]:
-        del _CACHE[uid]
-    _CACHE[obj.session_uid] = (token, model)
-
-
-def checked_stored(obj, key: str, check, model) -> dict | None:
-    """``load_stored`` followed by a ``core.storage`` check of the arrays against ``model``."""
-    data = load_stored(obj, key)
-    if data is not None:
-        try:
-            check(data, model)
-        except ValueError as error:
-            raise damaged(obj, f"{key}: {error}") from error
-    return data
-
-
-def forget_model(obj) -> None:
-    _CACHE.pop(obj.session_uid, None)
-
-
-def component_region(name: str) -> str:
-    """'left_eye.2' -> 'left_eye'."""
-    return name.rsplit(".", 1)[0]
-
-
-def model_key(obj):
-    """The Key datablock holding the model's shape keys (None if missing)."""
-    return obj.data.shape_keys if obj is not None and obj.type == 'MESH' else None
-
-
-def slider_ranges(key, names) -> tuple[np.ndarray, np.ndarray]:
-    """(K,) ``slider_min``, ``slider_max`` of the shape keys ``names``."""
-    low, high = blend_data.key_block_ranges(key)
-    index = [key.key_blocks.find(name) for name in names]
-    return low[index], high[index]
-
-
-def check_displayable(values, names, frames) -> None:
-    """ModelError (naming the blendshape, frame and value) if (F, K) slider ``values`` of shape keys ``names``
-    reach past what a slider can show (:func:`core.planning.check_displayable`); call it before writing."""
-    try:
-        planning.check_displayable(values, names, frames)
-    except ValueError as error:
-        raise ModelError(f"Refused: {error}; nothing was changed") from None
-
-
-def widen_sliders(key, names, values) -> None:
-    """Widen the slider ranges of shape keys ``names`` to cover their curves' (F, K) ``values`` (up to Blender's
-    ±10 limit), so the viewport shows, and a bake reads, the curves as keyed."""
-    low, high = slider_ranges(key, names)
-    new_low, new_high = planning.widened_ranges(low, high, values)
-    changed = (new_low != low) | (new_high != high)
-    if changed.any():
-        blend_data.set_key_block_ranges(key, [n for n, c in zip(names, changed, strict=True) if c],
-                                        new_low[changed], new_high[changed])
-
-
-def has_projection(obj) -> bool:
-    """Whether ``obj``'s stored projection belongs to its current build."""
-    return str(obj.get(schema.PROJECTION_TOKEN_KEY, "")) == str(obj.get(schema.TOKEN_KEY, "")) \
-        and schema.PROJECTION_KEY in obj
-
 
 # ----------------------------------------------------------------------------------------------------------
 # Build
@@ -192,12 +101,11 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
     if not by_region:
         raise ModelError(f"No marker of take '{coll.name}' is assigned to a region: run Auto Assign Regions or "
                          f"assign the markers by hand")
-    too_few = [f"{region} ({len(labels)} marker{'s' if len(labels) != 1 else ''})"
-               for region, labels in by_region.items() if 3 * len(labels) < leaf]
+    too_few = too_few_markers(by_region, leaf)
     if too_few:
-        raise ModelError(f"Too few markers for {leaf} components per region in: {', '.join(too_few)} "
-                         f"(a region needs at least {int(np.ceil(leaf / 3))}); assign more markers or lower "
-                         f"Per Region")
+        listed = ", ".join(f"{region} ({n} marker{'s' if n != 1 else ''})" for region, n in too_few.items())
+        raise ModelError(f"Too few markers for {leaf} components per region in: {listed} (a region needs at "
+                         f"least {markers_needed(leaf)}); assign more markers or lower Per Region")
     labels = [schema.marker_label(obj) for obj in markers]
     frames = take_sample_frames(coll, markers)
     if frames.size == 0:
@@ -254,7 +162,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
     if parent is not None:
         obj.parent = parent
         obj.matrix_parent_inverse.identity()
-    _remember(obj, str(obj[schema.TOKEN_KEY]), model)
+    remember_model(obj, str(obj[schema.TOKEN_KEY]), model)
     settings = getattr(context.scene, "orthoface", None)
     if settings is not None:
         settings.model = obj
@@ -265,7 +173,7 @@ def _variance_text(model) -> str:
     return ", ".join(f"{node} {100 * model.variance_retained[node]:.0f}%" for node in model.hierarchy.internal)
 
 
-class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
+class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, props.BuildOptions, bpy.types.Operator):
     """Fit the orthogonal blendshape model (one PCA per region) to a take's region markers and make the model
     object: a mesh over the markers with one shape key per blendshape"""
     bl_idname = "orthoface.build_model"
@@ -275,7 +183,7 @@ class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, bpy.types.Operat
     name: StringProperty(name="Model Name", default="",
                          description="Name of the model object (empty: '<take> Model'); an existing model of "
                                      "that name is rebuilt in place")
-    # leaf/mid/root_components and skip_gaps: props.build_options(), added below the class
+    # leaf/mid/root_components and skip_gaps: from props.BuildOptions
 
     @classmethod
     def poll(cls, context):
@@ -386,8 +294,6 @@ def write_projection(plan: ProjectionPlan) -> None:
     obj[schema.PROJECTION_TAKE_KEY] = coll.name
 
 
-ORTHOFACE_OT_build_model.__annotations__.update(props.build_options())
-
 
 class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, bpy.types.Operator):
     """Project a take onto the model: key every blendshape's shape key on every frame (one F-curve per
@@ -429,95 +335,9 @@ class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, 
         return {'FINISHED'}
 
 
-# ----------------------------------------------------------------------------------------------------------
-# Bake
-
-@dataclass
-class BakePlan:
-    """The take a bake will create (``take``), from model object ``obj`` projected from take ``source``."""
-
-    obj: object
-    model: OrthoBlendshapeModel
-    take: ImportPlan
-    source: str
-    n_clamped: int = 0      # curve values past their slider range: baked as the viewport shows them, clamped
-
-
-def plan_bake(context, model_name: str, name: str) -> BakePlan:
-    """Evaluate the model's animation into marker positions; changes nothing. Raises ModelError."""
-    obj = find_model_object(context, model_name)
-    model = get_model(obj)
-    data = checked_stored(obj, schema.PROJECTION_KEY, storage.check_projection, model) \
-        if has_projection(obj) else None
-    if data is None:
-        raise ModelError(f"Model '{obj.name}' has no projected take to bake: run Project Take first")
-    key = model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
-    frames = data["frames"]
-    # What Blender displays: each curve clamped to its shape key's slider range.
-    keyed = blend_data.read_shape_key_values(key, model.names, frames)
-    shown = planning.displayed_values(keyed, *slider_ranges(key, model.names))
-    n_clamped = int((np.abs(shown - keyed) > 0).sum())
-    weights = model.values_to_weights(shown)
-    labels = [str(s) for s in data["labels"]]
-    try:
-        positions = planning.reconstruct_take(model, weights, data["valid"], data["residual"], labels,
-                                              [str(s) for s in data["extra_labels"]], data["extra"])
-    except ValueError as error:
-        raise ModelError(f"The projection stored in '{obj.name}' does not match its model: {error}") from error
-    up_axis, scale = str(data["up_axis"]), float(data["scale"])
-    source = str(obj.get(schema.PROJECTION_TAKE_KEY, obj.name))
-    take = mocap.Take(labels=labels, positions=axes.to_file(positions, up_axis, scale),
-                      rate=float(data["rate"]), first_frame=int(data["first_frame"]), source_units="m",
-                      source_path="")
-    plan = ImportPlan(name=name or f"{source} Baked", take=take, positions=positions, frames=frames,
-                      frame_step=float(data["frame_step"]), up_axis=up_axis, scale=scale, scene_fps=None)
-    return BakePlan(obj=obj, model=model, take=plan, source=source, n_clamped=n_clamped)
-
-
-class ORTHOFACE_OT_bake_markers(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Bake the model's current animation (its shape-key keys, edits included) into a new take of marker
-    empties, ready to export"""
-    bl_idname = "orthoface.bake_markers"
-    bl_label = "Bake Markers"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    name: StringProperty(name="Take Name", default="", description="Name of the new take (empty: '<take> Baked')")
-
-    @classmethod
-    def poll(cls, context):
-        return object_mode_poll(cls, context) and projected_model_poll(cls, context)
-
-    def run(self, context):
-        bake = plan_bake(context, self.model, self.name)
-        settings = getattr(context.scene, "orthoface", None)
-        active = settings.take if settings is not None else ""
-        coll = build_take(context, bake.take)
-        if settings is not None:
-            settings.take = active          # keep working on the source take; the bake is for export
-        source = bpy.data.collections.get(bake.source)
-        if source is not None:
-            regions = {schema.marker_label(m): schema.marker_region(m) for m in take_markers(source)}
-            for marker in take_markers(coll):
-                regions_ops.set_marker_region(marker, regions.get(schema.marker_label(marker), ""))
-        schema.set_take_fields(coll, baked_from=bake.obj.name)
-        if source is not None and take_head(source) is not None:
-            schema.set_take_fields(coll, head_take=source.name)  # in the source's stabilised frame: share its head
-        bake.obj[schema.LAST_BAKE_KEY] = coll.name
-        take = bake.take.take
-        if bake.n_clamped:
-            self.report({'WARNING'}, f"{bake.n_clamped} curve value(s) of '{bake.obj.name}' are past their "
-                                     f"shape key's slider range: baked clamped, as the viewport shows them")
-        self.report({'INFO'}, f"Baked '{bake.obj.name}' into take '{coll.name}': {take.n_markers} markers, "
-                              f"{take.n_frames} frames")
-        return {'FINISHED'}
-
-
 classes = (
     ORTHOFACE_OT_build_model,
     ORTHOFACE_OT_project_take,
-    ORTHOFACE_OT_bake_markers,
 )
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
@@ -526,7 +346,7 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 @persistent
 def _forget_all_models(*_args):
     """load_post: a loaded file's models are decoded (and checked) afresh, never taken from the last file's."""
-    _CACHE.clear()
+    forget_all_models()
 
 
 def register():
@@ -538,4 +358,4 @@ def unregister():
     _unregister_classes()
     if _forget_all_models in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_forget_all_models)
-    _CACHE.clear()
+    forget_all_models()
