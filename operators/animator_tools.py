@@ -25,7 +25,7 @@ from ..core.regions import REGION_NAMES
 from . import backups, blend_data
 from . import curves as curves_ops
 from . import live as live_ops
-from . import model as model_ops
+from . import model_data as model_ops
 from .base import (
     ModelError,
     ModelProperty,
@@ -121,7 +121,7 @@ def _map_faces(obj, model, scale: np.ndarray, rest_values: np.ndarray) -> None:
 
 def _store_model(obj, model) -> None:
     blend_data.store_arrays(obj, schema.MODEL_KEY, model.to_dict())
-    model_ops._remember(obj, str(obj.get(schema.TOKEN_KEY, "")), model)
+    model_ops.remember_model(obj, str(obj.get(schema.TOKEN_KEY, "")), model)
 
 
 def _projected(obj, model):

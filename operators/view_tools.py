@@ -18,7 +18,7 @@ from .. import schema
 from ..core import mocap, synth
 from ..core.regions import REGION_NAMES
 from . import blend_data
-from . import model as model_ops
+from . import model_data as model_ops
 from .base import (
     ModelError,
     ModelProperty,

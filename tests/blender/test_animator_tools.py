@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 FRAME = 30
 
@@ -116,7 +116,7 @@ def test_a_neutral_frame_is_slider_zero_and_changes_no_baked_pose(demo, run_op, 
     np.testing.assert_allclose(after, before, atol=2e-6)                # every pose kept, the edit included
     reading = addon_module("operators.live").current_naturalness(obj)
     assert reading[0] == pytest.approx(natural[0], rel=1e-4)
-    assert not addon_module("operators.live").curves_differ_from_snapshot(obj)   # nothing looks edited
+    assert not addon_module("operators.snapshot").curves_differ_from_snapshot(obj)   # nothing looks edited
 
 
 def test_a_neutral_frame_outside_the_take_is_refused_and_changes_nothing(demo, run_op, blend_data, schema):
@@ -147,7 +147,7 @@ def test_flip_sign_reverses_the_slider_and_keeps_every_pose(demo, run_op, blend_
                - blend_data.shape_key_coordinates(key.key_blocks["Basis"]))
     np.testing.assert_allclose(flipped, -delta, atol=1e-6)
     np.testing.assert_allclose(_baked(run_op, take_data, "after"), baked, atol=2e-6)
-    assert not addon_module("operators.live").curves_differ_from_snapshot(obj)
+    assert not addon_module("operators.snapshot").curves_differ_from_snapshot(obj)
 
 
 def _region_motion(model, values_delta, region):
@@ -186,11 +186,10 @@ def test_mirror_edit_moves_the_right_brow_as_the_left_one_mirrored(demo, run_op,
     untouched = [k for k in range(len(model.names)) if k not in model.region_components["right_eyebrow"]]
     np.testing.assert_array_equal(after[:, untouched], edited[:, untouched])
     # Propagating it: an edit like any other (the left brow, its source, stays as the animator made it).
-    live = addon_module("operators.live")
-    assert live.curves_differ_from_snapshot(obj)
+    assert addon_module("operators.snapshot").curves_differ_from_snapshot(obj)
     out = run_op(bpy.ops.orthoface.propagate_edits)
     assert out.finished, out
-    assert not live.curves_differ_from_snapshot(obj)
+    assert not addon_module("operators.snapshot").curves_differ_from_snapshot(obj)
 
 
 def test_mirror_edit_propagates_without_moving_its_source(demo, run_op, blend_data, schema):
@@ -207,7 +206,7 @@ def test_mirror_edit_propagates_without_moving_its_source(demo, run_op, blend_da
     after = _values(obj, model, blend_data, frames)
     source = model.region_components["left_eyebrow"]
     np.testing.assert_allclose(after[:, source], propagated[:, source], atol=1e-6)
-    assert not addon_module("operators.live").curves_differ_from_snapshot(obj)
+    assert not addon_module("operators.snapshot").curves_differ_from_snapshot(obj)
     assert not obj.orthoface.lock_left_eyebrow                         # its lock is the animator's again
 
 

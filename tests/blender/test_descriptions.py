@@ -6,7 +6,7 @@ import pytest
 from test_panels import OperatorProps, RecordingError, RecordingLayout
 from test_register import _BASES, addon_classes, addon_operator_classes
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 
 def _registered(addon):

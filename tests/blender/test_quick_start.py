@@ -4,7 +4,7 @@ the quick start makes is checked here."""
 import bpy
 import numpy as np
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 
 def test_the_quick_start(scene, run_op, blend_data, schema, take_data, tmp_path):
