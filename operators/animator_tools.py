@@ -40,17 +40,6 @@ from .take_data import read_take_positions, take_markers, take_sample_frames
 # ----------------------------------------------------------------------------------------------------------
 # Rewriting a model in place
 
-def _action_fcurves(action):
-    """Every F-curve of ``action`` (legacy or layered)."""
-    if not blend_data.LAYERED_ACTIONS:
-        yield from action.fcurves
-        return
-    for layer in action.layers:
-        for strip in layer.strips:
-            for bag in strip.channelbags:
-                yield from bag.fcurves
-
-
 def _model_actions(obj) -> list:
     """The actions holding ``obj``'s weight curves: the current one and every backup."""
     found = [backups.weights_action(obj), *backups.backups_of(obj)]
@@ -66,32 +55,22 @@ def _map_curves(obj, model, scale: np.ndarray, offset: np.ndarray) -> None:
     """Every weight curve of ``obj`` (all its actions): value -> scale[k] * value + offset[k], keys and handles."""
     columns = {blend_data.shape_key_data_path(name): k for k, name in enumerate(model.names)}
     for action in _model_actions(obj):
-        for fcurve in _action_fcurves(action):
+        for fcurve in blend_data.action_fcurves(action):
             k = columns.get(fcurve.data_path)
-            if k is None or (scale[k] == 1.0 and offset[k] == 0.0):
-                continue
-            points = fcurve.keyframe_points
-            for attribute in ("co", "handle_left", "handle_right"):
-                buffer = np.empty(2 * len(points), dtype=np.float32)
-                points.foreach_get(attribute, buffer)
-                buffer[1::2] = scale[k] * buffer[1::2].astype(np.float64) + offset[k]
-                points.foreach_set(attribute, buffer)
+            if k is not None and (scale[k] != 1.0 or offset[k] != 0.0):
+                blend_data.map_fcurve_values(fcurve, float(scale[k]), float(offset[k]))
         action.update_tag()
-
-
-def _set_block(block, coordinates: np.ndarray) -> None:
-    block.data.foreach_set("co", np.asarray(coordinates, dtype=np.float32).ravel())
 
 
 def _write_shape_keys(obj, model) -> None:
     """The model's shape keys and mesh from ``model``: Basis at its rest, key k at rest + σ_k · basis_k."""
     key = model_ops.model_key(obj)
     rest = model.mean.reshape(-1, 3)
-    obj.data.vertices.foreach_set("co", rest.astype(np.float32).ravel())
-    _set_block(key.key_blocks[0], rest)
+    blend_data.set_vertex_positions(obj.data, rest)
+    blend_data.set_shape_key_coordinates(key.key_blocks[0], rest)
     coordinates = model.mean[None] + model.standard_deviations[:, None] * model.basis
     for k, name in enumerate(model.names):
-        _set_block(key.key_blocks[name], coordinates[k])
+        blend_data.set_shape_key_coordinates(key.key_blocks[name], coordinates[k])
     obj.data.update()
 
 
@@ -111,11 +90,11 @@ def _map_faces(obj, model, scale: np.ndarray, rest_values: np.ndarray) -> None:
                   for name in model.names if key.key_blocks.get(name) is not None}
         rest = basis + sum((rest_values[k] * deltas[name] for k, name in enumerate(model.names) if name in deltas),
                            np.zeros_like(basis))
-        face.data.vertices.foreach_set("co", rest.astype(np.float32).ravel())
-        _set_block(key.key_blocks[0], rest)
+        blend_data.set_vertex_positions(face.data, rest)
+        blend_data.set_shape_key_coordinates(key.key_blocks[0], rest)
         for k, name in enumerate(model.names):
             if name in deltas:
-                _set_block(key.key_blocks[name], rest + scale[k] * deltas[name])
+                blend_data.set_shape_key_coordinates(key.key_blocks[name], rest + scale[k] * deltas[name])
         face.data.update()
 
 

@@ -33,6 +33,7 @@ The package, one module per kind of data (import from the package: ``from . impo
 
 from .actions import (
     LAYERED_ACTIONS,
+    action_fcurves,
     assign_action,
     channelbag,
     ensure_action,
@@ -59,6 +60,7 @@ from .keys import (
     interpolation_code,
     key_frame_span,
     keys_on_frames,
+    map_fcurve_values,
     read_co_into,
     read_fcurve_handle_types,
     read_fcurve_handles,
@@ -83,6 +85,8 @@ from .shape_keys import (
     read_shape_key_values,
     set_key_block_ranges,
     set_mesh_geometry,
+    set_shape_key_coordinates,
+    set_vertex_positions,
     shape_key_coordinates,
     shape_key_data_path,
     vertex_positions,
@@ -91,6 +95,7 @@ from .shape_keys import (
 
 __all__ = [
     "LAYERED_ACTIONS",
+    "action_fcurves",
     "assign_action",
     "channelbag",
     "ensure_action",
@@ -112,6 +117,7 @@ __all__ = [
     "insert_keys",
     "interpolation_code",
     "key_frame_span",
+    "map_fcurve_values",
     "keys_on_frames",
     "read_co_into",
     "read_fcurve_handle_types",
@@ -135,6 +141,8 @@ __all__ = [
     "read_shape_key_values",
     "set_key_block_ranges",
     "set_mesh_geometry",
+    "set_shape_key_coordinates",
+    "set_vertex_positions",
     "shape_key_coordinates",
     "shape_key_data_path",
     "vertex_positions",

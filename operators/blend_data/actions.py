@@ -135,3 +135,14 @@ def assign_action(id_data, action) -> None:
         slots = [slot for slot in action.slots if slot.target_id_type in (id_data.id_type, 'UNSPECIFIED')]
         if slots:
             anim_data.action_slot = slots[0]
+
+
+def action_fcurves(action):
+    """Every F-curve of ``action``, on either action API (every channelbag of every strip of a layered one)."""
+    if not LAYERED_ACTIONS:
+        yield from action.fcurves
+        return
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                yield from bag.fcurves

@@ -390,3 +390,14 @@ def insert_keys(fcurve, frames, values) -> None:
                             strict=True):
         points.insert(frame, value, options={'FAST'})
     fcurve.update()
+
+
+def map_fcurve_values(fcurve, scale: float, offset: float) -> None:
+    """``value -> scale * value + offset`` for every key of ``fcurve``, its handles with it, in bulk: the curve's
+    shape (handle types, interpolation) is kept, only its values move."""
+    points = fcurve.keyframe_points
+    buffer = np.empty(2 * len(points), dtype=np.float32)
+    for attribute in ("co", "handle_left", "handle_right"):
+        points.foreach_get(attribute, buffer)
+        buffer[1::2] = scale * buffer[1::2].astype(np.float64) + offset
+        points.foreach_set(attribute, buffer)

@@ -118,3 +118,13 @@ def set_key_block_ranges(key, names: Sequence[str], low, high) -> None:
             block.slider_min, block.slider_max = lo, hi
         else:
             block.slider_max, block.slider_min = hi, lo
+
+
+def set_shape_key_coordinates(block, coordinates) -> None:
+    """Set a shape key block's (N, 3) vertex coordinates, in bulk."""
+    block.data.foreach_set("co", np.asarray(coordinates, dtype=np.float32).ravel())
+
+
+def set_vertex_positions(mesh, positions) -> None:
+    """Set ``mesh``'s (N, 3) vertex coordinates, in bulk."""
+    mesh.vertices.foreach_set("co", np.asarray(positions, dtype=np.float32).ravel())
