@@ -94,8 +94,7 @@ def restore_backup(obj, backup) -> str | None:
 
 
 class ORTHOFACE_OT_restore_weights_backup(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Put back a backup of the model's weight curves (kept automatically before Project Take or Build Model
-    replaced them); the current curves are kept as a backup first"""
+    """Put back weight curves kept before Project Take or Build Model replaced them"""
     bl_idname = "orthoface.restore_weights_backup"
     bl_label = "Restore Weights Backup"
     bl_options = {'REGISTER', 'UNDO'}

@@ -69,8 +69,7 @@ def plan_bake(context, model_name: str, name: str) -> BakePlan:
 
 
 class ORTHOFACE_OT_bake_markers(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Bake the model's current animation (its shape-key keys, edits included) into a new take of marker
-    empties, ready to export"""
+    """Turn the model's animation, edits included, into a new take of markers, ready to export"""
     bl_idname = "orthoface.bake_markers"
     bl_label = "Bake Markers"
     bl_options = {'REGISTER', 'UNDO'}

@@ -182,8 +182,7 @@ def report_restored(operator, coll, counts: tuple[int, int]) -> None:
 # The operators
 
 class ORTHOFACE_OT_fill_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
-    """Fill the take's marker gaps from the rest of the face; the filled keys are marked, so they can be
-    restored or filled again with other settings"""
+    """Key the take's missing marker samples from the rest of the face (Restore Gaps undoes it)"""
     bl_idname = "orthoface.fill_gaps"
     bl_label = "Fill Gaps"
     bl_options = {'REGISTER', 'UNDO'}

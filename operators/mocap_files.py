@@ -198,7 +198,7 @@ def _is_selected(obj, context) -> bool:
 
 
 class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportHelper):
-    """Import facial marker capture (.c3d, .trc, .csv) as animated empties in a new take collection"""
+    """Import facial marker capture (.c3d, .trc, .csv) as a take: one animated empty per marker"""
     bl_idname = "import_anim.facial_mocap"
     bl_label = "Import Facial Mocap"
     bl_options = {'REGISTER', 'UNDO'}
@@ -274,7 +274,7 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
 
 
 class ORTHOFACE_OT_stabilize_head(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
-    """Remove rigid head motion from a take: stabilised marker keys plus a head empty carrying the motion"""
+    """Take the head's rigid motion out of the markers and keep it on a head empty"""
     bl_idname = "orthoface.stabilize_head"
     bl_label = "Remove Head Motion"
     bl_options = {'REGISTER', 'UNDO'}
@@ -357,8 +357,7 @@ def export_take(context, name: str = ""):
 
 
 class EXPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, TakeProperty, bpy.types.Operator, ExportHelper):
-    """Export a take's marker empties as facial marker capture (.c3d, .trc or .csv, by extension). With no take
-    named, the take you last baked from the model, else the active take"""
+    """Write a take's markers to .c3d, .trc or .csv (by default your last bake, else the active take)"""
     bl_idname = "export_anim.facial_mocap"
     bl_label = "Export Facial Mocap"
     bl_options = {'REGISTER'}         # writes a file, changes no data: nothing to undo

@@ -175,8 +175,7 @@ def _variance_text(model) -> str:
 
 
 class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, props.BuildOptions, bpy.types.Operator):
-    """Fit the orthogonal blendshape model (one PCA per region) to a take's region markers and make the model
-    object: a mesh over the markers with one shape key per blendshape"""
+    """Fit the blendshape model to the take: a few sliders (shape keys) for each face region"""
     bl_idname = "orthoface.build_model"
     bl_label = "Build Model"
     bl_options = {'REGISTER', 'UNDO'}
@@ -297,8 +296,7 @@ def write_projection(plan: ProjectionPlan) -> None:
 
 
 class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, bpy.types.Operator):
-    """Project a take onto the model: key every blendshape's shape key on every frame (one F-curve per
-    blendshape, grouped by region) and keep each frame's residual, so baking gives the take back"""
+    """Key the model's sliders on every frame of the take, so the curves can be edited"""
     bl_idname = "orthoface.project_take"
     bl_label = "Project Take"
     bl_options = {'REGISTER', 'UNDO'}

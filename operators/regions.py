@@ -110,7 +110,7 @@ def _selected_markers(context) -> list:
 
 
 class ORTHOFACE_OT_assign_region(OrthoFaceOperator, bpy.types.Operator):
-    """Put the selected marker empties in a face region (None removes them from every region)"""
+    """Put the selected markers in a face region (None takes them out of every region)"""
     bl_idname = "orthoface.assign_region"
     bl_label = "Assign Region"
     bl_options = {'REGISTER', 'UNDO'}
@@ -139,8 +139,7 @@ class ORTHOFACE_OT_assign_region(OrthoFaceOperator, bpy.types.Operator):
 
 
 class ORTHOFACE_OT_auto_regions(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
-    """Assign every marker of a take to a face region from its name, or from its place on the face when the
-    name does not say; reference markers (nose, bridge, temples) stay unassigned"""
+    """Put every marker of the take in a face region, from its name or its place on the face"""
     bl_idname = "orthoface.auto_regions"
     bl_label = "Auto Assign Regions"
     bl_options = {'REGISTER', 'UNDO'}

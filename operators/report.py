@@ -84,8 +84,7 @@ def write_model_report(context, model_name: str, directory: str) -> tuple[object
 
 
 class ORTHOFACE_OT_write_report(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Write the model's quality report (variance kept, held-out error, propagation quality per method,
-    naturalness, curve-fit key reduction) as report.md, report.json and PNG plots into a folder"""
+    """Write the model's quality report (Markdown, JSON and plots) into a folder"""
     bl_idname = "orthoface.write_report"
     bl_label = "Write Quality Report"
     bl_options = {'REGISTER'}          # writes files, changes no data: nothing to undo
