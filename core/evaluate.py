@@ -8,6 +8,11 @@ Beside the methods, two baselines that see no edit: ``"none"`` (the rest of the 
 ``"forecast"`` (the rest of the face at t predicted from frame s alone, by a linear forecast learnt on training
 takes). At a long lag the face drifts back toward its mean pose whatever the animator does; a method that only
 beats ``"none"`` by doing the same is forecasting, not propagating, and ``"forecast"`` shows it.
+
+Capture noise: with ``noise`` (or a ``clean_takes`` pair) the edit and the propagation see the noisy take, as they
+would on a real capture, and every error is measured against the clean one: the edit poses the region as the
+clean take holds it at t, and ``"none"`` is the noisy frame s against the clean frame t. Train the model on noisy
+takes too (:func:`add_marker_noise`), or the protocol measures a model that never saw noise.
 """
 
 from __future__ import annotations
@@ -17,6 +22,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from .propagate import METHODS
+
+
+def add_marker_noise(takes: Sequence[np.ndarray], noise: float, seed: int = 0) -> list[np.ndarray]:
+    """Copies of ``takes`` with independent Gaussian noise of σ ``noise`` (the takes' units) on every coordinate,
+    seeded: the jitter of a marker capture."""
+    if not noise >= 0:
+        raise ValueError(f"marker noise must be a σ >= 0, got {noise!r}")
+    rng = np.random.default_rng(seed)
+    return [np.asarray(take, dtype=np.float64) + rng.normal(0.0, noise, np.shape(take)) for take in takes]
 
 
 def lag_forecast(model, takes: Sequence[np.ndarray], labels: Sequence[str], lag: int) -> np.ndarray:
@@ -40,25 +54,40 @@ def lag_forecast(model, takes: Sequence[np.ndarray], labels: Sequence[str], lag:
 
 
 def propagation_quality(model, takes: Sequence[np.ndarray], labels: Sequence[str], lag: int,
-                        methods: Sequence[str] = METHODS, forecast_takes: Sequence[np.ndarray] | None = None) -> dict:
+                        methods: Sequence[str] = METHODS, forecast_takes: Sequence[np.ndarray] | None = None,
+                        noise: float | None = None, clean_takes: Sequence[np.ndarray] | None = None,
+                        seed: int = 0) -> dict:
     """Figures for held-out ``takes`` (each (F, M, 3) in ``labels`` order), lag in frames.
+
+    ``noise`` (σ, the takes' units): propagate on ``takes`` plus seeded noise (:func:`add_marker_noise`) and score
+    against ``takes``. ``clean_takes``: ``takes`` are noisy already and these (same shapes) are the truth.
 
     Returns ``rmse`` (metres; key ``"none"`` is no propagation, and ``"forecast"``, when ``forecast_takes``
     (training takes) are given, the no-edit forecast of :func:`lag_forecast`), ``fidelity`` (mean fraction of
     the requested edit the edited region keeps) and ``drift`` (largest motion, metres, of a locked region's
     markers while another is edited: jaw locked, or forehead when the jaw is the edited one), per method.
     """
+    if noise is not None and clean_takes is not None:
+        raise ValueError("give the marker noise or the clean takes, not both")
+    if noise is not None:
+        takes, clean_takes = add_marker_noise(takes, noise, seed), takes
+    elif clean_takes is None:
+        clean_takes = takes
+    if len(clean_takes) != len(takes) or any(np.shape(c) != np.shape(t)
+                                             for c, t in zip(clean_takes, takes, strict=True)):
+        raise ValueError("each clean take must have the shape of its noisy take")
     index = model.marker_indices(labels)
     baselines = ("none",) if forecast_takes is None else ("none", "forecast")
     forecast = None if forecast_takes is None else lag_forecast(model, forecast_takes, labels, lag)
     squared = {name: [] for name in (*baselines, *methods)}
     fidelity = {name: [] for name in methods}
     drift = dict.fromkeys(methods, 0.0)
-    for take in takes:
-        x = take[:, index]
+    for take, clean_take in zip(takes, clean_takes, strict=True):
+        x, truth = np.asarray(take)[:, index], np.asarray(clean_take)[:, index]
         if len(x) <= lag:
             continue
         weights = model.project(x, model.model_labels)
+        true_weights = weights if clean_take is take else model.project(truth, model.model_labels)
         start, target = np.arange(len(x) - lag), np.arange(lag, len(x))
         if forecast is not None:
             predicted = weights[start] * forecast
@@ -68,17 +97,17 @@ def propagation_quality(model, takes: Sequence[np.ndarray], labels: Sequence[str
             own = model.region_columns[region][::3] // 3
             others = np.setdiff1d(np.arange(len(model.model_labels)), own)
             edited = weights[start].copy()
-            edited[:, rows] = weights[target][:, rows]
+            edited[:, rows] = true_weights[target][:, rows]
             requested = edited[:, rows] - weights[start][:, rows]
-            squared["none"].append(np.sum((x[start] - x[target])[:, others] ** 2, axis=-1).ravel())
+            squared["none"].append(np.sum((x[start] - truth[target])[:, others] ** 2, axis=-1).ravel())
             if forecast is not None:
-                squared["forecast"].append(np.sum((forecast_moved - x[target])[:, others] ** 2, axis=-1).ravel())
+                squared["forecast"].append(np.sum((forecast_moved - truth[target])[:, others] ** 2, axis=-1).ravel())
             locked = "forehead" if region == "jaw" else "jaw"
             locked_markers = model.region_columns[locked][::3] // 3 if locked in model.regions else None
             for method in methods:
                 result = model.propagate(weights[start], edited, method=method)
                 moved = model.apply_edit(x[start], weights[start], result, labels=model.model_labels)
-                squared[method].append(np.sum((moved - x[target])[:, others] ** 2, axis=-1).ravel())
+                squared[method].append(np.sum((moved - truth[target])[:, others] ** 2, axis=-1).ravel())
                 achieved = result[:, rows] - weights[start][:, rows]
                 fidelity[method].append(np.sum(achieved * requested) / max(np.sum(requested ** 2), 1e-300))
                 if locked_markers is not None:

@@ -28,6 +28,15 @@ MIN_SIGMA = 1e-12
 CHUNK_FRAMES = 32768
 # Percentile of the training frames' Mahalanobis distances above which a pose counts as unnatural.
 NATURALNESS_PERCENTILE = 99.9
+# Frames per second assumed when ``fit`` is not told the take's rate (the AnimFace and most optical takes).
+DEFAULT_RATE = 60.0
+# Seconds spanned by the weight changes the propagation learns from. One frame at 60-120 Hz is mostly marker
+# jitter (0.5 mm of noise cut the default's 2 s gain from 10.9% to 3.1% on the stabilised AnimFace takes), and a
+# span in frames would change meaning with the rate. Chosen on the quality protocol (README, issue 18): with the
+# noise floor removed, 0.1 s keeps the noise-free gains (19.5% / 11.1% at 0.5 s / 2 s against 19.4% / 10.9%
+# from one frame) and 86-94% of them under 0.5 mm of noise; 0.25 s or several lags averaged lose 0.5 point
+# noise-free, smoothing the weights is as good but cannot skip a jump without smearing it.
+CHANGE_SPAN_S = 0.1
 
 
 class _ClassOrInstanceMethod:
@@ -97,7 +106,13 @@ class OrthoBlendshapeModel:
       variance_retained  node name → fraction of that node's variance its components keep
       explained_variance (K,) variance of each weight in the training take (σ² of the blendshape)
       weight_covariance  (K, K) covariance of the weights in the training take (cross-region statistics)
-      weight_change_covariance (K, K) second moment of frame-to-frame weight changes: how regions move together
+      weight_change_covariance (K, K) second moment of the weights' changes over ``change_lag_frames``, the
+                         capture noise's share removed: how regions move together (what propagation learns)
+      weight_noise_covariance (K, K) the capture noise's covariance in weights, estimated from the take (None
+                         for a model stored before it existed)
+      fit_rate, change_lag_frames  the training take's frames per second and the frames its changes span
+                         (:data:`CHANGE_SPAN_S`); None for a model stored before they existed, whose changes are
+                         frame-to-frame (``statistics_note`` says so)
       node_bases         internal node name → (k, 3·Mm) orthonormal rows, zero outside the node's markers
       hierarchy          the :class:`~core.regions.Hierarchy` over the regions
       fit_labels         the labels given to ``fit`` (the default for ``project``)
@@ -108,13 +123,17 @@ class OrthoBlendshapeModel:
     def __init__(self):
         self.names: list[str] | None = None
         self.naturalness_threshold: float | None = None
+        self.fit_rate: float | None = None
+        self.change_lag_frames: int | None = None
+        self.weight_noise_covariance: np.ndarray | None = None
         self._operator_cache: dict = {}
 
     # ----------------------------------------------------------------------------------------------- fitting
     @_ClassOrInstanceMethod
     def fit(self, positions, labels, regions: Mapping[str, Sequence[str]], leaf_components: int = 3,
             mid_components: int = 10, root_components: int = 20, leaf_variance: float | None = None,
-            hierarchy: Mapping[str, Sequence[str]] | None = None, take_starts: Sequence[int] = ()):
+            hierarchy: Mapping[str, Sequence[str]] | None = None, take_starts: Sequence[int] = (),
+            rate: float = DEFAULT_RATE):
         """Fit the region PCAs (and node PCAs) to marker frames ``positions`` (F, M, 3) named by ``labels``.
 
         ``regions`` maps region name → marker labels; markers in no region are not modelled. With
@@ -123,11 +142,13 @@ class OrthoBlendshapeModel:
         what the node's markers and frames can support. The covariance is accumulated in blocks of frames, so
         memory stays flat in the take's length and float32 input is never copied whole.
 
-        Frames should be in time order: the statistics of frame-to-frame weight changes (what the
-        ``"conditional"`` propagation learns from) come from consecutive frames. ``take_starts`` lists the frames
+        Frames should be in time order, ``rate`` frames per second: how the weights change together over
+        :data:`CHANGE_SPAN_S` seconds, with the capture noise's share removed (what ``"conditional"`` and
+        ``"pinned"`` propagation learn from), comes from frames that far apart. ``take_starts`` lists the frames
         where a new take begins when several are concatenated, so the jump between takes is not learned as
         motion; jumps far beyond the take's usual frame-to-frame change are skipped anyway.
         """
+        lag = change_lag_frames(rate)
         labels = unique_labels(labels, "fit labels")
         positions, _ = _as_frames(positions, len(labels), "fit positions")
         n_frames = positions.shape[0]
@@ -204,8 +225,9 @@ class OrthoBlendshapeModel:
         self.explained_variance = np.array(variances)
         self.weight_covariance = self.basis @ covariance @ self.basis.T
         whitening = _whitening(self.weight_covariance)
-        self.weight_change_covariance, distances = _weight_change_covariance(
-            positions, marker_indices, self.basis, mean, take_starts, whitening)
+        self.weight_change_covariance, self.weight_noise_covariance, distances = _weight_change_covariance(
+            positions, marker_indices, self.basis, mean, take_starts, whitening, lag)
+        self.fit_rate, self.change_lag_frames = float(rate), lag
         self.node_bases = node_bases
         self.hierarchy = tree
         self.fit_labels = labels
@@ -389,6 +411,16 @@ class OrthoBlendshapeModel:
         distance = np.linalg.norm(frames @ whitening, axis=1)
         return distance[0] if single else distance
 
+    @property
+    def statistics_note(self) -> str | None:
+        """Why this model's propagation is weaker than a fresh fit's, or None: a model stored before its change
+        statistics had a time span learned how weights change from one frame to the next, which capture noise
+        dominates (its take is not stored, so they cannot be recomputed)."""
+        if self.names is None or self.change_lag_frames is not None:
+            return None
+        return ("this model was built by an older version: its propagation learned from frame-to-frame changes, "
+                "which marker noise swamps; rebuild the model from its take for noise-robust propagation")
+
     # --------------------------------------------------------------------------------------------- storage
     def to_dict(self) -> dict[str, np.ndarray]:
         """Plain arrays and strings only (no objects), for ``.npz`` files and .blend ID properties."""
@@ -418,6 +450,10 @@ class OrthoBlendshapeModel:
             data[f"node_basis:{node}"] = node_basis
         if self.naturalness_threshold is not None:
             data["naturalness_threshold"] = np.array(self.naturalness_threshold)
+        if self.change_lag_frames is not None:
+            data["fit_rate"] = np.array(self.fit_rate)
+            data["change_lag_frames"] = np.array(self.change_lag_frames)
+            data["weight_noise_covariance"] = self.weight_noise_covariance
         return data
 
     @classmethod
@@ -461,6 +497,10 @@ class OrthoBlendshapeModel:
                 if threshold.size != 1 or not threshold.item() >= 0:
                     raise ValueError(f"stored naturalness_threshold must be one number >= 0, got {threshold}")
                 model.naturalness_threshold = float(threshold.item())
+            if "change_lag_frames" in data:                # models saved before issue 18 lack them
+                model.fit_rate = float(np.asarray(data["fit_rate"]))
+                model.change_lag_frames = int(np.asarray(data["change_lag_frames"]))
+                model.weight_noise_covariance = np.asarray(data["weight_noise_covariance"], dtype=np.float64)
             model.hyperparameters = dict(zip(strings("hyperparameter_names"),
                                              np.asarray(data["hyperparameters"], dtype=float).ravel().tolist(),
                                              strict=True))
@@ -549,6 +589,11 @@ def _raise_nan(block, indices, labels, frame_offset):
 # A frame-to-frame change this many times the take's median change is a cut between takes (or a marker swap),
 # not motion: it is left out of the change statistics.
 JUMP_FACTOR = 20.0
+def change_lag_frames(rate: float) -> int:
+    """Frames spanning :data:`CHANGE_SPAN_S` at ``rate`` frames per second (at least 1)."""
+    if not (np.isfinite(rate) and rate > 0):
+        raise ValueError(f"the take's frame rate must be a positive number of frames per second, got {rate!r}")
+    return max(1, int(round(CHANGE_SPAN_S * rate)))
 
 
 def _whitening(covariance: np.ndarray) -> np.ndarray:
@@ -559,13 +604,30 @@ def _whitening(covariance: np.ndarray) -> np.ndarray:
     return vectors[:, kept] / np.sqrt(values[kept])
 
 
-def _weight_change_covariance(positions, marker_indices, basis, mean, take_starts, whitening):
-    """Second moment of consecutive frames' weight changes, skipping take boundaries and jumps; and each frame's
-    Mahalanobis distance (``|weights @ whitening|``, for the naturalness threshold), from the same projection.
+def _spans_without(cuts: np.ndarray, width: int) -> np.ndarray:
+    """(len(cuts) - width + 1,) bool: windows of ``width`` consecutive changes with no cut among them."""
+    counts = np.concatenate([[0], np.cumsum(cuts, dtype=np.int64)])
+    return counts[width:] - counts[:-width] == 0
+
+
+def _psd(matrix: np.ndarray) -> np.ndarray:
+    values, vectors = np.linalg.eigh((matrix + matrix.T) / 2)
+    return (vectors * np.clip(values, 0.0, None)) @ vectors.T
+
+
+def _weight_change_covariance(positions, marker_indices, basis, mean, take_starts, whitening, lag: int):
+    """How the weights change together over ``lag`` frames, with the capture noise's share taken out; the
+    noise covariance itself; and each frame's Mahalanobis distance (``|weights @ whitening|``, for the
+    naturalness threshold), all from one projection pass.
+
+    White marker noise of covariance N adds 2N to the second moment of any change and 6N to that of the
+    second difference w(t+1) − 2w(t) + w(t−1), whose motion part is tiny at capture rates: so N ≈ E[dd²ᵀ]/6,
+    and the motion's change covariance is E[ΔwΔwᵀ] − 2N (made positive semi-definite).
 
     One more pass over the frames in blocks, projecting each to weights (cheap: K is small) and carrying the
-    last frame across blocks. Jumps are only known once the median change is, so their (few) products are
-    taken back out at the end.
+    last ``lag`` frames across blocks. A change or second difference spanning a take boundary is never counted.
+    Jumps (a frame-to-frame change over :data:`JUMP_FACTOR` times the median) are only known once the median is,
+    so the (few) spans covering one are re-read and taken back out at the end.
     """
     n_frames, n_components = positions.shape[0], basis.shape[0]
     starts = np.asarray(sorted({int(s) for s in take_starts}), dtype=int)
@@ -590,33 +652,67 @@ def _weight_change_covariance(positions, marker_indices, basis, mean, take_start
 
     boundary = np.zeros(max(n_frames - 1, 0), bool)        # change i goes from frame i to frame i + 1
     boundary[starts[starts > 0] - 1] = True
+    # Span widths, in frame-to-frame changes: the lag's change, and the second difference (two changes).
+    widths = {"change": lag, "curvature": 2}
+    usable = {name: _spans_without(boundary, width) if boundary.size >= width else np.zeros(0, bool)
+              for name, width in widths.items()}
     sizes = np.zeros(boundary.size)
-    products = np.zeros((n_components, n_components))
+    products = {name: np.zeros((n_components, n_components)) for name in widths}
+    carried = max(widths.values())
     previous = np.zeros((0, n_components))
     distances = np.empty(n_frames)
+
+    def span_values(name, weights):
+        """The lag's changes, or the second differences, of consecutive ``weights`` (one per span start)."""
+        if name == "change":
+            return weights[lag:] - weights[:-lag]
+        return weights[2:] - 2 * weights[1:-1] + weights[:-2]
+
     for start in range(0, n_frames, CHUNK_FRAMES):
         block_weights = weights_of(slice(start, start + CHUNK_FRAMES))
         distances[start:start + len(block_weights)] = np.linalg.norm(block_weights @ whitening, axis=1)
         weights = np.concatenate([previous, block_weights])
-        changes = np.diff(weights, axis=0)
         first = start - len(previous)
-        kept = ~boundary[first:first + len(changes)]
-        sizes[first:first + len(changes)] = np.linalg.norm(changes, axis=1)
-        products += changes[kept].T @ changes[kept]
-        previous = weights[-1:]
-    usable = ~boundary
-    typical = np.median(sizes[usable]) if usable.any() else 0.0
-    jumps = np.flatnonzero(usable & (sizes > JUMP_FACTOR * typical)) if typical > 0 else np.zeros(0, int)
-    if jumps.size:
-        jump_changes = weights_of(jumps + 1) - weights_of(jumps)
-        products -= jump_changes.T @ jump_changes
-    n_used = int(usable.sum()) - jumps.size
-    if n_used < n_components:
+        steps = np.diff(weights, axis=0)
+        sizes[first:first + len(steps)] = np.linalg.norm(steps, axis=1)
+        for name, width in widths.items():
+            skip = max(0, len(previous) - width)        # spans ending in the new block only, each counted once
+            if len(weights) - skip > width:
+                values = span_values(name, weights[skip:])
+                kept = values[usable[name][first + skip:first + skip + len(values)]]
+                products[name] += kept.T @ kept
+        previous = weights[-carried:]
+    fine = ~boundary
+    typical = np.median(sizes[fine]) if fine.any() else 0.0
+    jumps = fine & (sizes > JUMP_FACTOR * typical) if typical > 0 else np.zeros_like(fine)
+    counts = {}
+    for name, width in widths.items():
+        if not jumps.any():
+            counts[name] = int(usable[name].sum())
+            continue
+        clean = _spans_without(boundary | jumps, width) if boundary.size >= width else usable[name]
+        counts[name] = int(clean.sum())
+        covering = np.flatnonzero(usable[name] & ~clean)
+        per_chunk = max(1, CHUNK_FRAMES // (width + 1))           # bounded, however many jumps a take has
+        for chunk in range(0, covering.size, per_chunk):
+            span_starts = covering[chunk:chunk + per_chunk]
+            rows = span_starts[:, None] + np.arange(width + 1)
+            weights = weights_of(rows.ravel()).reshape(len(span_starts), width + 1, n_components)
+            values = (weights[:, -1] - weights[:, 0] if name == "change"
+                      else weights[:, 2] - 2 * weights[:, 1] + weights[:, 0])
+            products[name] -= values.T @ values
+    if counts["change"] < n_components:
         # Too few changes to learn from (a handful of frames): fall back to the static covariance's shape.
         weights = weights_of(slice(None))
         centred = weights - weights.mean(axis=0)
-        return centred.T @ centred / max(n_frames - 1, 1), distances
-    return (products + products.T) / (2 * n_used), distances
+        return centred.T @ centred / max(n_frames - 1, 1), np.zeros((n_components,) * 2), distances
+    change = products["change"] / counts["change"]
+    noise = (_psd(products["curvature"] / (6 * counts["curvature"])) if counts["curvature"]
+             else np.zeros((n_components,) * 2))
+    motion = _psd(change - 2 * noise)
+    if not np.trace(motion) > 1e-6 * np.trace(change):     # nothing but noise: keep what was measured
+        motion = _psd(change)
+    return (motion + motion.T) / 2, (noise + noise.T) / 2, distances
 
 
 __all__ = ["OrthoBlendshapeModel"]

@@ -99,7 +99,8 @@ def refit_settings(model) -> dict:
                 "mid_components": int(settings.get("mid_components", 10)),
                 "root_components": int(settings.get("root_components", 20)),
                 "leaf_variance": None if not np.isfinite(leaf_variance) else float(leaf_variance),
-                "hierarchy": children}
+                "hierarchy": children,
+                **({} if model.fit_rate is None else {"rate": model.fit_rate})}
 
 
 def split_in_time(positions: np.ndarray, train_fraction: float = TRAIN_FRACTION):

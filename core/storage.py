@@ -58,7 +58,12 @@ MEMBERS = {
 # Members a model may lack (saved before they existed): member -> (kinds, shape).
 OPTIONAL_MEMBERS = {
     "naturalness_threshold": ("f", ()),
+    # The change statistics' time span (issue 18): all three, or none for a model saved before they existed.
+    "fit_rate": ("f", ()),
+    "change_lag_frames": ("iu", ()),
+    "weight_noise_covariance": ("f", ("K", "K")),
 }
+CHANGE_SPAN_MEMBERS = ("fit_rate", "change_lag_frames", "weight_noise_covariance")
 NODE_BASIS_MEMBER = ("f", ("k", "D"))
 SYMBOLS = {"K": "components", "M": "modelled markers", "D": "coordinates (3 x markers)", "L": "fit labels",
            "R": "regions", "N": "hierarchy nodes", "H": "hyperparameters", "k": "node components"}
@@ -199,10 +204,30 @@ def checked_model_arrays(data: Mapping[str, np.ndarray]) -> dict[str, np.ndarray
             raise _damaged(f"{name!r} is not symmetric")
     if int(arrays["n_frames_fit"]) < 2:
         raise _damaged(f"'n_frames_fit' is {int(arrays['n_frames_fit'])}, a fit needs 2 or more frames")
+    _check_change_span(arrays)
     threshold = arrays.get("naturalness_threshold")
     if threshold is not None and not float(threshold) >= 0:
         raise _damaged(f"'naturalness_threshold' {float(threshold)} is not >= 0")
     return arrays
+
+
+def _check_change_span(arrays: dict[str, np.ndarray]) -> None:
+    present = [name for name in CHANGE_SPAN_MEMBERS if name in arrays]
+    if not present:
+        return
+    if len(present) != len(CHANGE_SPAN_MEMBERS):
+        absent = [name for name in CHANGE_SPAN_MEMBERS if name not in arrays]
+        raise _damaged(f"it has {present} but not {absent}: the change statistics' span needs all of them")
+    rate, lag = float(arrays["fit_rate"]), int(arrays["change_lag_frames"])
+    if not rate > 0:
+        raise _damaged(f"'fit_rate' {rate} is not a positive frame rate")
+    if lag < 1:
+        raise _damaged(f"'change_lag_frames' is {lag}, changes span at least 1 frame")
+    noise = arrays["weight_noise_covariance"]
+    if np.abs(noise - noise.T).max(initial=0.0) > 1e-9 * max(np.abs(noise).max(initial=0.0), 1e-300):
+        raise _damaged("'weight_noise_covariance' is not symmetric")
+    if (np.diag(noise) < 0).any():
+        raise _damaged("'weight_noise_covariance' has negative variances")
 
 
 def _check_unique(array: np.ndarray, name: str) -> None:

@@ -85,17 +85,33 @@ def test_unmodelled_markers_do_not_change_the_fit_even_with_gaps(demo, n_extra):
     assert np.isfinite(with_extra.weight_covariance).all()
 
 
+def _psd(matrix):
+    values, vectors = np.linalg.eigh((matrix + matrix.T) / 2)
+    return (vectors * np.clip(values, 0, None)) @ vectors.T
+
+
+def _reference_change_statistics(segments, lag):
+    """The change statistics written out on whole takes: lag changes and second differences within each."""
+    changes = np.concatenate([w[lag:] - w[:-lag] for w in segments])
+    curvature = np.concatenate([w[2:] - 2 * w[1:-1] + w[:-2] for w in segments])
+    noise = _psd(curvature.T @ curvature / len(curvature) / 6)
+    return _psd(changes.T @ changes / len(changes) - 2 * noise), noise
+
+
 def test_weight_change_covariance_skips_take_boundaries_and_jumps(demo):
     take, stable = demo
     first, second = stable[:200], stable[300:480] + 0.01          # two takes; the second is offset 1 cm
     joined = np.concatenate([first, second])
-    model = OrthoBlendshapeModel.fit(joined, take.labels, take.regions, take_starts=[200])
+    model = OrthoBlendshapeModel.fit(joined, take.labels, take.regions, take_starts=[200], rate=60)
+    assert model.change_lag_frames == 6 and model.fit_rate == 60
     weights = model.project(joined)
-    changes = np.concatenate([np.diff(weights[:200], axis=0), np.diff(weights[200:], axis=0)])
-    assert np.allclose(model.weight_change_covariance, changes.T @ changes / len(changes), rtol=1e-10)
-    # Without take_starts the 1 cm cut is recognised as a jump, not motion.
-    unmarked = OrthoBlendshapeModel.fit(joined, take.labels, take.regions)
-    assert np.allclose(unmarked.weight_change_covariance, model.weight_change_covariance, rtol=1e-10)
+    motion, noise = _reference_change_statistics([weights[:200], weights[200:]], lag=6)
+    assert np.allclose(model.weight_change_covariance, motion, rtol=1e-8, atol=1e-12 * np.abs(motion).max())
+    assert np.allclose(model.weight_noise_covariance, noise, rtol=1e-8, atol=1e-12 * np.abs(noise).max())
+    # Without take_starts the 1 cm cut is recognised as a jump, not motion: every span across it is left out.
+    unmarked = OrthoBlendshapeModel.fit(joined, take.labels, take.regions, rate=60)
+    assert np.allclose(unmarked.weight_change_covariance, model.weight_change_covariance, rtol=1e-8,
+                       atol=1e-12 * np.abs(motion).max())
     with pytest.raises(ValueError, match="take_starts"):
         OrthoBlendshapeModel.fit(joined, take.labels, take.regions, take_starts=[1000])
 
@@ -119,6 +135,12 @@ def test_chunked_accumulation_matches_one_block_and_float32(demo, monkeypatch):
     chunked = OrthoBlendshapeModel.fit(stable, take.labels, take.regions)
     assert np.allclose(chunked.basis, whole.basis, atol=1e-8)
     assert np.allclose(chunked.weight_covariance, whole.weight_covariance, rtol=1e-7, atol=1e-16)
+    # The lag's span is carried across blocks: the change statistics do not depend on the block size.
+    scale = np.abs(whole.weight_change_covariance).max()
+    assert np.allclose(chunked.weight_change_covariance, whole.weight_change_covariance, atol=1e-9 * scale)
+    monkeypatch.setattr(model_module, "CHUNK_FRAMES", 5)                     # blocks shorter than the lag
+    tiny = OrthoBlendshapeModel.fit(stable, take.labels, take.regions)
+    assert np.allclose(tiny.weight_change_covariance, whole.weight_change_covariance, atol=1e-9 * scale)
     single = OrthoBlendshapeModel.fit(stable.astype(np.float32), take.labels, take.regions)
     assert np.allclose(single.mean, whole.mean, atol=1e-6)
     assert all(abs(single.variance_retained[n] - whole.variance_retained[n]) < 1e-3 for n in whole.components)
