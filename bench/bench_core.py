@@ -8,13 +8,15 @@ import numpy as np
 
 import core
 from bench.common import SHARED_DATA, Row, best_time, peak_memory_mb, print_table
-from core.evaluate import propagation_quality
+from core.evaluate import add_marker_noise, propagation_quality
 from core.model import OrthoBlendshapeModel
 from core.propagate import METHODS
 
 ANIMFACE = ("JawMoCap.c3d", "CheeksMoCap.c3d", "EyebrowsMoCap.c3d")
 ANIMFACE_REFERENCE = ["Eyebrow_Center", "NoseTop", "NoseHead", "NoseHead_L", "NoseHead_R"]
 PAPER_FRAMES = 972_000          # 135 minutes at 120 Hz
+NOISE_MM = (0.0, 0.2, 0.5, 1.0)  # σ of the marker noise added to every coordinate (optical capture: 0.1-0.5 mm)
+LAGS_S = (0.5, 2.0)
 
 
 def _demo_stable():
@@ -31,7 +33,7 @@ def bench_fit() -> list[Row]:
     input_mb = big.nbytes / 1e6
 
     start = time.perf_counter()
-    ours_mb, _ = peak_memory_mb(lambda: OrthoBlendshapeModel.fit(big, take.labels, take.regions))
+    ours_mb, _ = peak_memory_mb(lambda: OrthoBlendshapeModel.fit(big, take.labels, take.regions, rate=120))
     ours_s = time.perf_counter() - start
 
     def plain_numpy():
@@ -98,20 +100,30 @@ def _animface():
     return [core.mocap.read(path) for path in paths]
 
 
-def quality_on_real_takes(takes, regions, stabilise: bool):
-    """Train on the first 70% of each take, test on the rest; returns a dict of figures (metres)."""
+def stabilised_positions(takes, stabilise: bool = True) -> list[np.ndarray]:
     labels = takes[0].labels
-    positions = []
-    for take in takes:
-        data = take.positions
-        if stabilise:
-            reference = [labels.index(label) for label in ANIMFACE_REFERENCE]
-            data = core.stabilize.remove_rigid_motion(data, reference).positions
-        positions.append(data)
-    split = [int(0.7 * len(p)) for p in positions]
-    train = np.concatenate([p[:n] for p, n in zip(positions, split, strict=True)])
-    tests = [p[n:] for p, n in zip(positions, split, strict=True)]
-    model = OrthoBlendshapeModel.fit(train, labels, regions, take_starts=np.cumsum([0] + split[:-1]))
+    if not stabilise:
+        return [take.positions for take in takes]
+    reference = [labels.index(label) for label in ANIMFACE_REFERENCE]
+    return [core.stabilize.remove_rigid_motion(take.positions, reference).positions for take in takes]
+
+
+def quality_on_real_takes(takes, regions, stabilise: bool, positions=None, rate=None, noise_mm: float = 0.0,
+                          worst: bool = True):
+    """Train on the first 70% of each take, test on the rest; returns a dict of figures (metres).
+
+    ``positions`` (the takes' frames, e.g. resampled to ``rate``) default to the takes', stabilised or not. With
+    ``noise_mm`` the model trains and propagates on the takes plus that much noise, scored against the clean
+    frames (:func:`core.evaluate.propagation_quality`'s ``clean_takes``)."""
+    labels = takes[0].labels
+    rate = takes[0].rate if rate is None else rate
+    clean = stabilised_positions(takes, stabilise) if positions is None else positions
+    noisy = add_marker_noise(clean, noise_mm * 1e-3, seed=18) if noise_mm else clean
+    split = [int(0.7 * len(p)) for p in clean]
+    train = np.concatenate([p[:n] for p, n in zip(noisy, split, strict=True)])
+    tests = [p[n:] for p, n in zip(noisy, split, strict=True)]
+    clean_tests = [p[n:] for p, n in zip(clean, split, strict=True)]
+    model = OrthoBlendshapeModel.fit(train, labels, regions, take_starts=np.cumsum([0] + split[:-1]), rate=rate)
     index = model.marker_indices(labels)
     figures = {"variance": dict(model.variance_retained)}
 
@@ -129,13 +141,28 @@ def quality_on_real_takes(takes, regions, stabilise: bool):
     figures["rmse_region_model"] = np.sqrt(np.mean(np.concatenate(region_err)))
     figures["rmse_whole_face_pca"] = np.sqrt(np.mean(np.concatenate(whole_err)))
 
-    for lag_s in (0.5, 2.0):
-        figures[lag_s] = propagation_quality(model, tests, labels, int(round(lag_s * takes[0].rate)),
-                                             forecast_takes=[p[:n] for p, n in zip(positions, split, strict=True)])
-    whole = OrthoBlendshapeModel.fit(np.concatenate(positions), labels, regions,
-                                     take_starts=np.cumsum([0] + [len(p) for p in positions[:-1]]))
-    figures["worst_response"] = {method: worst_free_response(whole, method) for method in METHODS}
+    for lag_s in LAGS_S:
+        figures[lag_s] = propagation_quality(model, tests, labels, int(round(lag_s * rate)),
+                                             forecast_takes=[p[:n] for p, n in zip(noisy, split, strict=True)],
+                                             clean_takes=clean_tests)
+    if worst:
+        whole = OrthoBlendshapeModel.fit(np.concatenate(noisy), labels, regions, rate=rate,
+                                         take_starts=np.cumsum([0] + [len(p) for p in noisy[:-1]]))
+        figures["worst_response"] = {method: worst_free_response(whole, method) for method in METHODS}
     return figures
+
+
+def resampled(positions: np.ndarray, rate: float, new_rate: float) -> np.ndarray:
+    """``positions`` resampled from ``rate`` to ``new_rate`` frames per second (cubic spline through time)."""
+    from scipy.interpolate import CubicSpline
+    times = np.arange(len(positions)) / rate
+    return CubicSpline(times, positions, axis=0)(np.arange(0.0, times[-1] + 1e-9, 1.0 / new_rate))
+
+
+def gain(figures, lag_s: float, method: str = "conditional") -> float:
+    """Error reduction of ``method`` against no propagation, in percent (positive: better)."""
+    rmse = figures[lag_s]["rmse"]
+    return 100 * (1 - rmse[method] / rmse["none"])
 
 
 def worst_free_response(model, method: str) -> tuple[float, str]:
@@ -176,7 +203,7 @@ def bench_quality() -> list[Row]:
                             note=", ".join(f"{r} {variance[r]:.3f}" for r in regions)))
         rows.append(Row(f"held-out RMSE, 30 region weights vs 30-component whole-face PCA ({label})",
                         figures["rmse_region_model"] * 1e3, figures["rmse_whole_face_pca"] * 1e3, "mm"))
-        for lag_s in (0.5, 2.0):
+        for lag_s in LAGS_S:
             result = figures[lag_s]
             none = result["rmse"]["none"]
             rows.append(Row(f"propagation RMSE, lag {lag_s} s, no propagation ({label})", none * 1e3, None, "mm"))
@@ -198,10 +225,54 @@ def bench_quality() -> list[Row]:
     return rows
 
 
+def bench_noise() -> list[Row]:
+    """Every method and both baselines with 0-1 mm of marker noise (stabilised takes, scored against the clean
+    frames), and the default's gain at 30 and 120 Hz (the takes resampled) beside 60 Hz."""
+    takes = _animface()
+    if takes is None:
+        print("\n(noise benchmark skipped: ../shared/data/animface not found)")
+        return []
+    regions = core.regions.auto_assign(takes[0].labels, np.nanmean(takes[0].positions, axis=0)).region_map()
+    rows = []
+    gains = {}
+    for noise_mm in NOISE_MM:
+        figures = quality_on_real_takes(takes, regions, True, noise_mm=noise_mm, worst=False)
+        for lag_s in LAGS_S:
+            result = figures[lag_s]
+            none = result["rmse"]["none"]
+            rows.append(Row(f"{noise_mm:.1f} mm noise, lag {lag_s} s, no propagation", none * 1e3, None, "mm"))
+            for name in ("forecast", *METHODS):
+                rmse = result["rmse"][name]
+                note = f"{100 * (rmse / none - 1):+.1f}% vs none"
+                if name == "conditional":
+                    gains[noise_mm, lag_s] = gain(figures, lag_s)
+                    note += f"; keeps {gains[noise_mm, lag_s] / gains[0.0, lag_s]:.0%} of its noise-free gain"
+                rows.append(Row(f"{noise_mm:.1f} mm noise, lag {lag_s} s, {name}", rmse * 1e3, none * 1e3, "mm",
+                                note=note))
+    clean = stabilised_positions(takes)
+    rate = takes[0].rate
+    for noise_mm in (0.0, 0.5):
+        at = {new_rate: quality_on_real_takes(takes, regions, True, positions=[resampled(p, rate, new_rate)
+                                                                             for p in clean],
+                                              rate=new_rate, noise_mm=noise_mm, worst=False)
+              for new_rate in (30.0, 120.0)}
+        for lag_s in LAGS_S:
+            base = gains[noise_mm, lag_s]
+            for new_rate, figures in at.items():
+                value = gain(figures, lag_s)
+                rows.append(Row(f"conditional gain at {new_rate:.0f} Hz vs 60 Hz, {noise_mm:.1f} mm noise, lag "
+                                f"{lag_s} s (target: within 10%)", value, base, "%",
+                                note=f"takes resampled (cubic spline), then noise; {value - base:+.2f} points"
+                                     + (" OVER TARGET" if abs(value - base) > 0.1 * abs(base) else "")))
+    return rows
+
+
 def main():
     print_table("Core: fit at the paper's scale", bench_fit())
     print_table("Core: projection and propagation speed", bench_speed())
     print_table("Core: quality on the AnimFace takes (train on first 70%, test on the rest)", bench_quality())
+    print_table("Core: propagation under capture noise and at other frame rates (AnimFace, stabilised)",
+                bench_noise())
 
 
 if __name__ == "__main__":

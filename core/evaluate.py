@@ -11,8 +11,9 @@ beats ``"none"`` by doing the same is forecasting, not propagating, and ``"forec
 
 Capture noise: with ``noise`` (or a ``clean_takes`` pair) the edit and the propagation see the noisy take, as they
 would on a real capture, and every error is measured against the clean one: the edit poses the region as the
-clean take holds it at t, and ``"none"`` is the noisy frame s against the clean frame t. Train the model on noisy
-takes too (:func:`add_marker_noise`), or the protocol measures a model that never saw noise.
+clean take holds it at t, and each method's change (computed from the noisy frames) moves the clean frame s
+(:func:`propagation_quality`). Train the model on noisy takes too (:func:`add_marker_noise`), or the protocol
+measures a model that never saw noise.
 """
 
 from __future__ import annotations
@@ -56,11 +57,15 @@ def lag_forecast(model, takes: Sequence[np.ndarray], labels: Sequence[str], lag:
 def propagation_quality(model, takes: Sequence[np.ndarray], labels: Sequence[str], lag: int,
                         methods: Sequence[str] = METHODS, forecast_takes: Sequence[np.ndarray] | None = None,
                         noise: float | None = None, clean_takes: Sequence[np.ndarray] | None = None,
-                        seed: int = 0) -> dict:
+                        seed: int = 0, keep_frame_noise: bool = False) -> dict:
     """Figures for held-out ``takes`` (each (F, M, 3) in ``labels`` order), lag in frames.
 
     ``noise`` (σ, the takes' units): propagate on ``takes`` plus seeded noise (:func:`add_marker_noise`) and score
-    against ``takes``. ``clean_takes``: ``takes`` are noisy already and these (same shapes) are the truth.
+    against ``takes``. ``clean_takes``: ``takes`` are noisy already and these (same shapes) are the truth. The
+    face each method (and ``"none"``) moves is then the clean frame s, moved by what the method computed from
+    the noisy one: the noise already in frame s is the same before and after any edit, no propagation can
+    remove it, and left in it caps every method's gain whatever its statistics (a model fit to the clean take
+    keeps only 68% of its gain on the Jaw take at 0.5 s with 0.5 mm). ``keep_frame_noise`` leaves it in.
 
     Returns ``rmse`` (metres; key ``"none"`` is no propagation, and ``"forecast"``, when ``forecast_takes``
     (training takes) are given, the no-edit forecast of :func:`lag_forecast`), ``fidelity`` (mean fraction of
@@ -88,10 +93,11 @@ def propagation_quality(model, takes: Sequence[np.ndarray], labels: Sequence[str
             continue
         weights = model.project(x, model.model_labels)
         true_weights = weights if clean_take is take else model.project(truth, model.model_labels)
+        base = x if keep_frame_noise else truth
         start, target = np.arange(len(x) - lag), np.arange(lag, len(x))
         if forecast is not None:
             predicted = weights[start] * forecast
-            forecast_moved = model.apply_edit(x[start], weights[start], predicted, labels=model.model_labels)
+            forecast_moved = model.apply_edit(base[start], weights[start], predicted, labels=model.model_labels)
         for region in model.region_names:
             rows = model.region_components[region]
             own = model.region_columns[region][::3] // 3
@@ -99,14 +105,14 @@ def propagation_quality(model, takes: Sequence[np.ndarray], labels: Sequence[str
             edited = weights[start].copy()
             edited[:, rows] = true_weights[target][:, rows]
             requested = edited[:, rows] - weights[start][:, rows]
-            squared["none"].append(np.sum((x[start] - truth[target])[:, others] ** 2, axis=-1).ravel())
+            squared["none"].append(np.sum((base[start] - truth[target])[:, others] ** 2, axis=-1).ravel())
             if forecast is not None:
                 squared["forecast"].append(np.sum((forecast_moved - truth[target])[:, others] ** 2, axis=-1).ravel())
             locked = "forehead" if region == "jaw" else "jaw"
             locked_markers = model.region_columns[locked][::3] // 3 if locked in model.regions else None
             for method in methods:
                 result = model.propagate(weights[start], edited, method=method)
-                moved = model.apply_edit(x[start], weights[start], result, labels=model.model_labels)
+                moved = model.apply_edit(base[start], weights[start], result, labels=model.model_labels)
                 squared[method].append(np.sum((moved - truth[target])[:, others] ** 2, axis=-1).ravel())
                 achieved = result[:, rows] - weights[start][:, rows]
                 fidelity[method].append(np.sum(achieved * requested) / max(np.sum(requested ** 2), 1e-300))
