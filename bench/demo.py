@@ -8,7 +8,8 @@ keys keyed and moved, then a depsgraph update: what live mode sees when the anim
 Graph Editor; it makes the moved keys Catmull-Rom again and writes the propagation as control keys too) → bake
 the markers and export them as C3D with the head motion restored → bind the default face mesh and render the
 paper's Figure-10 comparison (original | edit only | edit + propagation) on a brow-raise frame and a jaw-open
-frame → write the quality report → save the .blend.
+frame → check the paper's Figure 6 on the brow raise (the left brow follows the right, the frames stay natural)
+→ write the quality report → save the .blend.
 
 Everything lands in ``build/demo/``. :func:`run` is the whole job (tests/blender/test_demo.py runs it on a short
 take); ``python -m bench.demo`` runs it on the default 20 s take.
@@ -36,6 +37,10 @@ BROW_SECONDS = (2.0, 4.0)          # the right eyebrow rises and falls back over
 JAW_SECONDS = (6.0, 7.0)           # the jaw opens and closes over this second, the upper face locked
 BROW_RAISE_MM = 3.5                # peak lift of the right eyebrow's markers (mean, upward)
 JAW_OPEN_MM = 8.0                  # peak drop of the jaw's markers (mean, downward)
+# The paper's Figure 6: "not only is the right eyebrow properly adjusted, but the left eyebrow is also
+# automatically adjusted accordingly". The demo face's brows move together, so the left should follow by at least
+# this share of the right's lift on every frame where the raise is past half its peak.
+FIGURE_6_SHARE = 0.6
 CURVE_TOLERANCE_MM = 0.5
 KEY_GRID = 3                       # frames between a fitted curve's possible keys (operators/curves.py)
 RENDER_SIZE = (1200, 400)          # three panels side by side; Workbench
@@ -237,6 +242,9 @@ class _Job:
     def project(self) -> None:
         projected = _operator(self.bpy.ops.orthoface.project_take, "project", take=self.coll.name,
                               model=self.obj.name)
+        self.all_frames = np.arange(self.take.n_frames, dtype=float) + self.scene.frame_start
+        self.captured = self.blend_data.read_shape_key_values(self.key, self.model.names, self.all_frames)
+        self.edit_changes = {}             # region -> (F, K) slider values before its live edit, and the change
         self.step("project", _last(projected, "projected"))
 
     def fit_curves(self) -> None:
@@ -262,6 +270,7 @@ class _Job:
         column, name, moved, amount, message = _raise_region(self.bpy, self.blend_data, self.obj, self.model,
                                                              region, window, millimetres, self.live)
         after = self.blend_data.read_shape_key_values(self.key, self.model.names, frames)
+        self.edit_changes[region] = (before, after - before)
         columns = np.concatenate([self.model.region_components[r] for r in locked] + [np.zeros(0, int)])
         locked_change = float(np.abs(after[:, columns] - before[:, columns]).max()) if columns.size else 0.0
         outside = (frames < window[0]) | (frames > window[1])
@@ -294,6 +303,69 @@ class _Job:
                                   f"{jaw['lower_lip']:+.1f}, cheeks {jaw['left_cheek']:+.1f}, right brow "
                                   f"{jaw['right_eyebrow']:+.2f}. Away from the edits: within "
                                   f"{travel['elsewhere']:.2f} mm (the curve fit, and the refit of propagated spans)")
+
+    def figure_six(self) -> None:
+        """The paper's Figure 6 on the exported take: on every frame where the right brow's raise is past half its
+        peak, how much of it the left brow followed, and the frame's naturalness against the model's threshold
+        (the captured frames moved by the edit's change; the curves as they are now beside it). Says plainly when
+        either falls short, and why."""
+        back = self.core.mocap.read(self.result.files["edited take"])
+        frames = np.arange(self.take.n_frames) + self.scene.frame_start
+        rows = np.flatnonzero(_bump(frames, *self.brow_frames) >= 0.5)
+        lift = {region: np.array([_lift(self.take, back, row)[region] for row in rows])
+                for region in ("right_eyebrow", "left_eyebrow")}
+        share = lift["left_eyebrow"] / lift["right_eyebrow"]
+
+        def naturalness(values):
+            return np.asarray(self.model.naturalness(self.model.values_to_weights(values)), float).reshape(-1)
+
+        # Three views of the raised frames' naturalness. The propagation: the animator's right-brow change on the
+        # captured frames, propagated by the model. As live mode wrote it: the captured frames plus every change
+        # the edit made to the curves, where the propagated spans were refitted as control keys within the curve
+        # tolerance. The curves now: that, plus the curve fit's own error. The Gaussian is tight in its
+        # low-variance directions, so a refit within 0.5 mm can move a frame's distance a lot.
+        model, brow = self.model, self.model.region_components["right_eyebrow"]
+        before, change = (values[rows] for values in self.edit_changes["right_eyebrow"])
+        captured = model.values_to_weights(self.captured[rows])
+        edit = captured.copy()
+        edit[:, brow] += model.values_to_weights(change)[:, brow]
+        propagated = naturalness(model.weights_to_values(model.propagate(captured, edit)))
+        written = naturalness(self.captured[rows] + change)
+        now = naturalness(self.blend_data.read_shape_key_values(self.key, model.names, frames[rows]))
+        fitted = naturalness(before)
+        drift = np.abs(model.weights_to_values(model.values_to_weights(self.captured[rows] + change)
+                                               - model.propagate(captured, edit))).max()
+        threshold = model.naturalness_threshold
+        peak = int(np.argmax(lift["right_eyebrow"]))
+        self.result.figures["figure_6"] = {
+            "frames": frames[rows].tolist(), "right_mm": lift["right_eyebrow"].tolist(),
+            "left_mm": lift["left_eyebrow"].tolist(), "min_share": float(share.min()),
+            "max_naturalness": float(propagated.max()), "max_naturalness_written": float(written.max()),
+            "max_naturalness_curves": float(now.max()), "max_naturalness_curve_fit": float(fitted.max()),
+            "threshold": threshold}
+        limit = "" if threshold is None else f" (threshold {threshold:.1f})"
+        line = (f"the left brow follows the right: {lift['left_eyebrow'][peak]:+.1f} mm for "
+                f"{lift['right_eyebrow'][peak]:+.1f} mm at frame {frames[rows][peak]:g}, at least {share.min():.0%} "
+                f"of it on the {rows.size} frames past half the raise. Naturalness there: the propagation at most "
+                f"{propagated.max():.1f}{limit}")
+        if threshold is not None and max(written.max(), now.max()) > threshold:
+            line += (f"; as live mode wrote it {written.max():.1f}, over the threshold: its control-key refit of the "
+                     f"propagated spans ({CURVE_TOLERANCE_MM:g} mm tolerance) moves free weights up to {drift:.1f} σ "
+                     f"off the propagation; the curves now {now.max():.1f} (the curve fit alone had these frames at "
+                     f"{fitted.max():.1f})")
+        shortfalls = []
+        if share.min() < FIGURE_6_SHARE:
+            column, _ = _vertical_component(model, "right_eyebrow")
+            covariance = model.weight_change_covariance
+            left = model.region_components["left_eyebrow"]
+            tie = np.abs(covariance[column, left]) / np.sqrt(covariance[column, column] * np.diag(covariance)[left])
+            shortfalls.append(f"the left brow follows by less than {FIGURE_6_SHARE:.0%}: in the training motion "
+                              f"the right brow's changes correlate with the left's at most {tie.max():.2f}, so "
+                              f"propagation does not tie them")
+        if threshold is not None and propagated.max() > threshold:
+            shortfalls.append(f"the propagation takes the captured frames to naturalness {propagated.max():.1f}, "
+                              f"over the threshold {threshold:.1f}: outside the training motion")
+        self.step("figure 6", line + (". NOT MET: " + "; ".join(shortfalls) if shortfalls else ""))
 
     def bind_face(self) -> None:
         bound = _operator(self.bpy.ops.orthoface.bind_face_mesh, "bind face mesh", model=self.obj.name)
@@ -333,7 +405,7 @@ def run(out: Path = OUT, *, seconds: float = 20.0, rate: float = 120.0, brow_sec
     """The whole demo into ``out``; raises DemoError (an operator's own message) when a step fails."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    job = _Job(out, echo, n_steps=13)
+    job = _Job(out, echo, n_steps=14)
     job.write_take(seconds, rate)
     job.import_take()
     job.auto_regions()
@@ -349,6 +421,7 @@ def run(out: Path = OUT, *, seconds: float = 20.0, rate: float = 120.0, brow_sec
     _operator(job.bpy.ops.orthoface.live_propagation, "live propagation off")
     shown = {"brow": int(round(np.mean(job.brow_frames))), "jaw": int(round(np.mean(job.jaw_frames)))}
     job.bake_and_export(shown)
+    job.figure_six()
     job.bind_face()
     job.render(shown, render_size)
     job.report()

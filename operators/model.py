@@ -216,7 +216,8 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
                          f"at least 2")
     try:
         model = OrthoBlendshapeModel.fit(fit_positions, labels, by_region, leaf_components=leaf,
-                                         mid_components=mid, root_components=root, take_starts=take_starts)
+                                         mid_components=mid, root_components=root, take_starts=take_starts,
+                                         rate=take_rate(schema.read_take_info(coll), context.scene))
     except ValueError as error:
         raise ModelError(f"Cannot fit a model to '{coll.name}': {error}") from error
     return BuildPlan(take=coll, markers=markers, labels=labels, model=model, n_gaps=n_gaps,

@@ -37,7 +37,7 @@ def test_every_step_runs_and_writes_its_files(short_demo):
     result, lines = short_demo
     assert [what for what, _, _ in result.steps] == [
         "write take", "import", "auto regions", "build", "project", "fit curves", "raise brow", "open jaw",
-        "bake, export", "bind face", "render", "report", "save"]
+        "bake, export", "figure 6", "bind face", "render", "report", "save"]
     assert len(lines) == len(result.steps)
     assert {"take", "edited take", "brow comparison", "jaw comparison", "report", "report data",
             "blend"} <= set(result.files)
@@ -76,6 +76,18 @@ def test_the_exported_take_carries_the_edits(short_demo):
     assert lift["jaw"]["jaw"] < -0.8 * demo.JAW_OPEN_MM
     assert lift["jaw"]["lower_lip"] < -1.0                              # the lip follows the jaw
     assert abs(lift["jaw"]["right_eyebrow"]) < demo.CURVE_TOLERANCE_MM  # upper face locked for the jaw
+
+
+def test_the_brow_raise_does_figure_6(short_demo):
+    """The paper's Figure 6: raising the right brow lifts the left with it, and the frames stay natural."""
+    result, lines = short_demo
+    six = result.figures["figure_6"]
+    right, left = np.array(six["right_mm"]), np.array(six["left_mm"])
+    assert len(right) >= 5 and (right > 0.4 * demo.BROW_RAISE_MM).all()
+    assert (left >= demo.FIGURE_6_SHARE * right).all(), left / right
+    assert six["max_naturalness"] < six["threshold"]                 # the propagation stays natural
+    line = next(line for what, line, _ in result.steps if what == "figure 6")
+    assert "follows the right" in line and "NOT MET" not in line
 
 
 @pytest.mark.parametrize("what", ["brow comparison", "jaw comparison"])
