@@ -29,6 +29,7 @@ from scipy.stats import chi2
 
 from . import model as _model_module
 from . import plot
+from .edits import EDIT_TOLERANCE, changed_weights
 from .evaluate import propagation_quality
 from .propagate import DEFAULT_METHOD, METHODS
 
@@ -241,16 +242,44 @@ def curve_fit_figures(curve_fit: Mapping | None) -> dict | None:
     return figures
 
 
+def _distance_summary(distance: np.ndarray, frames: np.ndarray, threshold: float) -> dict:
+    finite = distance[np.isfinite(distance)]
+    worst = int(np.nanargmax(distance)) if finite.size else None
+    return {
+        "mean": float(finite.mean()) if finite.size else None,
+        "median": float(np.median(finite)) if finite.size else None,
+        "p95": float(np.percentile(finite, 95)) if finite.size else None,
+        "max": float(finite.max()) if finite.size else None,
+        "max_frame": float(frames[worst]) if worst is not None else None,
+        "fraction_over_threshold": float(np.mean(finite > threshold)) if finite.size else None,
+        "distance": [round(float(d), 4) if np.isfinite(d) else None for d in distance],
+    }
+
+
+def edited_naturalness(model, weights, edited_weights, frames, threshold: float) -> dict:
+    """The naturalness of the curves as they are now (``edited_weights``, (F, K) on the same frames as the take's
+    projected ``weights``), and how many frames differ from the capture (by more than the edit tolerance, in σ):
+    the animator's edits and their propagation, and a curve fit's error too."""
+    edited_weights = np.asarray(edited_weights, dtype=np.float64)
+    if edited_weights.shape != np.shape(weights):
+        raise ValueError(f"the edited weights are {edited_weights.shape}, the take's {np.shape(weights)}")
+    summary = _distance_summary(weight_naturalness(model, edited_weights), frames, threshold)
+    changed = changed_weights(model, np.nan_to_num(weights), np.nan_to_num(edited_weights), EDIT_TOLERANCE)
+    summary["frames_changed"] = int(changed.any(axis=1).sum())
+    return summary
+
+
 def quality_figures(model, positions, labels: Sequence[str], rate: float, *, take_name: str = "",
                     frames=None, curve_fit: Mapping | None = None, train_fraction: float = TRAIN_FRACTION,
-                    lags_seconds=LAGS_SECONDS, methods=METHODS, scale: float = 1.0) -> dict:
+                    lags_seconds=LAGS_SECONDS, methods=METHODS, scale: float = 1.0, edited_weights=None) -> dict:
     """Every figure of the report, as a JSON-ready dict.
 
     ``model`` is the fitted :class:`~core.model.OrthoBlendshapeModel`; ``positions`` (F, M, 3) the take in
     the model's units, metres times ``scale`` (a Blender import scale; NaN in gaps), named by ``labels``;
     ``rate`` its frame rate (Hz); ``frames`` the take's frame numbers (default 0..F-1), for the naturalness
     curve; ``curve_fit`` the curve fit's figures (see
-    :func:`curve_fit_figures`).
+    :func:`curve_fit_figures`); ``edited_weights`` (F, K) the weights the curves hold now on those frames, so
+    the naturalness shows what the edits did beside the take as captured.
     """
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim != 3 or positions.shape[1:] != (len(labels), 3):
@@ -266,11 +295,14 @@ def quality_figures(model, positions, labels: Sequence[str], rate: float, *, tak
     weights = model.project(positions, labels)
     distance = weight_naturalness(model, weights)
     threshold, threshold_meaning = naturalness_threshold(model)
-    finite = distance[np.isfinite(distance)]
     held_out, trained, tests, train_runs = held_out_figures(model, positions, labels, train_fraction, scale)
     nodes = [node for node in model.hierarchy.order if node not in model.regions]
     nodes = nodes[1:] + nodes[:1]                     # the halves first, the whole face (the root) last
-    worst = int(np.nanargmax(distance)) if finite.size else None
+    naturalness = {"threshold": threshold, "threshold_meaning": threshold_meaning,
+                   "expected": float(np.sqrt(model.n_components)),
+                   **_distance_summary(distance, frames, threshold), "frames": frames.tolist()}
+    if edited_weights is not None:
+        naturalness["edited"] = edited_naturalness(model, weights, edited_weights, frames, threshold)
     figures = {
         "format": REPORT_FORMAT,
         "take": {"name": take_name, "frames": int(len(positions)), "rate": float(rate),
@@ -278,7 +310,8 @@ def quality_figures(model, positions, labels: Sequence[str], rate: float, *, tak
                  "first_frame": float(frames[0]) if len(frames) else None},
         "model": {"components": int(model.n_components), "markers": len(model.model_labels),
                   "regions": {r: len(model.regions[r]) for r in model.region_names},
-                  "fit_frames": int(model.n_frames_fit), "default_method": DEFAULT_METHOD},
+                  "fit_frames": int(model.n_frames_fit), "default_method": DEFAULT_METHOD,
+                  "statistics_note": model.statistics_note},
         "variance": {
             "regions": {r: float(model.variance_retained[r]) for r in model.region_names},
             "nodes": {n: float(model.variance_retained[n]) for n in nodes},
@@ -287,19 +320,7 @@ def quality_figures(model, positions, labels: Sequence[str], rate: float, *, tak
         "held_out": held_out,
         "propagation": propagation_figures(trained, tests, rate, lags_seconds, methods, scale,
                                            train_runs=train_runs),
-        "naturalness": {
-            "threshold": threshold,
-            "threshold_meaning": threshold_meaning,
-            "expected": float(np.sqrt(model.n_components)),
-            "mean": float(finite.mean()) if finite.size else None,
-            "median": float(np.median(finite)) if finite.size else None,
-            "p95": float(np.percentile(finite, 95)) if finite.size else None,
-            "max": float(finite.max()) if finite.size else None,
-            "max_frame": float(frames[worst]) if worst is not None else None,
-            "fraction_over_threshold": float(np.mean(finite > threshold)) if finite.size else None,
-            "frames": frames.tolist(),
-            "distance": [round(float(d), 4) if np.isfinite(d) else None for d in distance],
-        },
+        "naturalness": naturalness,
         "curve_fit": curve_fit_figures(curve_fit),
     }
     return json_ready(figures)
@@ -368,11 +389,18 @@ def write_plots(figures: Mapping, directory) -> dict[str, Path]:
     rate = figures["take"]["rate"]
     frames = np.asarray(nat["frames"], dtype=np.float64)
     seconds = (frames - frames[0]) / rate if frames.size else frames
-    distance = np.array([np.nan if d is None else d for d in nat["distance"]], dtype=np.float64)
+    def distances(summary):
+        return np.array([np.nan if d is None else d for d in summary["distance"]], dtype=np.float64)
+
+    edited = nat.get("edited")
+    changed = f"the curves now ({edited['frames_changed']} frames changed by edits or the curve fit)" if edited else ""
+    series = ({"the take as captured": distances(nat), changed: distances(edited)} if edited
+              else {"distance": distances(nat)})
     if seconds.size:
         paths["naturalness"] = plot.line_chart(
-            directory / PLOTS["naturalness"], seconds, {"distance": distance},
-            title="Naturalness over the take", xlabel="time (s)", ylabel="Mahalanobis distance", height=600,
+            directory / PLOTS["naturalness"], seconds, series,
+            title="Naturalness over the take" + (": as captured and as edited" if edited else ""),
+            xlabel="time (s)", ylabel="Mahalanobis distance", height=600,
             hlines={f"threshold ({nat['threshold']:.1f}): {nat['threshold_meaning']}": nat["threshold"],
                     f"typical (sqrt K = {nat['expected']:.1f})": nat["expected"]})
     return paths
@@ -395,6 +423,8 @@ def render_markdown(figures: Mapping, plots: Mapping[str, str] | None = None) ->
               f"{take['gap_frames']} with gaps. Model: {model['components']} blendshapes over {model['markers']} "
               f"markers in {len(model['regions'])} regions, fitted on {model['fit_frames']} frames. "
               f"Distances in millimetres.", ""]
+    if model.get("statistics_note"):
+        lines += [f"**Note:** {model['statistics_note'][0].upper()}{model['statistics_note'][1:]}.", ""]
 
     variance = figures["variance"]
     lines += ["## Variance kept", "",
@@ -448,10 +478,17 @@ def render_markdown(figures: Mapping, plots: Mapping[str, str] | None = None) ->
     lines += ["## Naturalness", "",
               f"The Mahalanobis distance of each frame's weights under the model's Gaussian (typical value "
               f"sqrt K = {nat['expected']:.2f}). Threshold {nat['threshold']:.2f}: {nat['threshold_meaning']}.", "",
-              "| mean | median | 95th percentile | max (frame) | over threshold |", "|---|---|---|---|---|",
-              f"| {_number(nat['mean'])} | {_number(nat['median'])} | {_number(nat['p95'])} | {_number(nat['max'])} "
-              f"({nat['max_frame']:g}) | {_percent(nat['fraction_over_threshold'])} |"
-              if nat["max"] is not None else "| – | – | – | – | – |"]
+              "| curves | mean | median | 95th percentile | max (frame) | over threshold |",
+              "|---|---|---|---|---|---|"]
+    rows = [("the take as captured", nat)]
+    if nat.get("edited"):
+        rows.append((f"the curves now ({nat['edited']['frames_changed']} frames changed by edits or the curve fit)",
+                     nat["edited"]))
+    for name, summary in rows:
+        lines.append(f"| {name} | {_number(summary['mean'])} | {_number(summary['median'])} | "
+                     f"{_number(summary['p95'])} | {_number(summary['max'])} ({summary['max_frame']:g}) | "
+                     f"{_percent(summary['fraction_over_threshold'])} |"
+                     if summary["max"] is not None else f"| {name} | – | – | – | – | – |")
     lines += _image(plots, "naturalness")
 
     curves = figures.get("curve_fit")

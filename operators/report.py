@@ -15,10 +15,11 @@ import bpy
 from bpy.props import StringProperty
 
 from .. import schema
+from ..core import planning
 from ..core import report as core_report
+from . import blend_data, take_data
 from . import curves as curves_ops
 from . import model as model_ops
-from . import take_data
 from .base import (
     ModelError,
     ModelProperty,
@@ -50,6 +51,16 @@ def curve_fit_stats(obj) -> dict | None:
             "tolerance_mm": record["tolerance"], "regions_fitted": len(record["regions"])}
 
 
+def edited_weights(obj, model, frames):
+    """The weights the model's shape keys play now on ``frames`` (each curve clamped to its slider, as Blender
+    shows it), or None when the model has no shape keys: the report's naturalness beside the captured take."""
+    key = model_ops.model_key(obj)
+    if key is None:
+        return None
+    keyed = blend_data.read_shape_key_values(key, model.names, frames)
+    return model.values_to_weights(planning.displayed_values(keyed, *model_ops.slider_ranges(key, model.names)))
+
+
 def report_directory(path: str) -> Path:
     """``path`` made absolute (``//`` is the .blend's folder); refuses a relative path in an unsaved file."""
     if not path:
@@ -73,7 +84,7 @@ def write_model_report(context, model_name: str, directory: str) -> tuple[object
     try:
         figures = core_report.quality_figures(
             model, positions, labels, take_data.take_rate(info, context.scene), take_name=coll.name, frames=frames,
-            curve_fit=curve_fit_stats(obj), scale=info.scale)
+            curve_fit=curve_fit_stats(obj), scale=info.scale, edited_weights=edited_weights(obj, model, frames))
     except ValueError as error:
         raise ModelError(f"Cannot report on '{obj.name}' with take '{coll.name}': {error}") from error
     folder = report_directory(directory)

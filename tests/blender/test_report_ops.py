@@ -38,9 +38,15 @@ def test_report_matches_core_on_the_take_in_millimetres(projected, run_op, addon
     markers = take_data.take_markers(coll)
     positions = take_data.read_take_positions(coll, markers)
     labels = [schema.marker_label(m) for m in markers]
-    direct = core_report.quality_figures(model_ops.get_model(obj), positions, labels, 60.0, take_name="demo",
-                                         frames=take_data.take_sample_frames(coll, markers), scale=2.0)
+    report_ops = sys.modules[addon.__name__ + ".operators.report"]
+    model, frames = model_ops.get_model(obj), take_data.take_sample_frames(coll, markers)
+    direct = core_report.quality_figures(model, positions, labels, 60.0, take_name="demo", frames=frames,
+                                         scale=2.0, edited_weights=report_ops.edited_weights(obj, model, frames))
     assert figures == direct
+    # Nothing edited yet: the curves as they are now are the take as captured.
+    assert figures["naturalness"]["edited"]["frames_changed"] == 0
+    assert figures["naturalness"]["edited"]["distance"] == pytest.approx(figures["naturalness"]["distance"],
+                                                                         abs=1e-3)
     # The import scale is undone: the same take at scale 1 gives the same millimetres.
     unscaled = core_report.quality_figures(model_ops.get_model(obj), positions / 2.0, labels, 60.0, scale=1.0)
     assert figures["held_out"]["rmse_mm"] == pytest.approx(unscaled["held_out"]["rmse_mm"], rel=1e-3)
@@ -100,3 +106,26 @@ def test_report_figures_are_finite_numbers(projected, run_op, tmp_path):
     figures = json.loads((tmp_path / "report.json").read_text())
     distances = np.array(figures["naturalness"]["distance"], dtype=float)
     assert np.isfinite(distances).all() and distances.mean() > 1.0
+
+
+def test_the_naturalness_shows_the_edits_beside_the_take(projected, run_op, addon, tmp_path):
+    """A supervisor sees what the edits did: the curves as they are now beside the take as captured."""
+    obj = bpy.data.objects["demo Model"]
+    model = sys.modules[addon.__name__ + ".operators.model"].get_model(obj)
+    name = model.names[model.region_components["jaw"][0]]
+    blend_data = sys.modules[addon.__name__ + ".operators.blend_data"]
+    fcurve = blend_data.find_fcurve(obj.data.shape_keys, blend_data.shape_key_data_path(name))
+    edited = [point for point in fcurve.keyframe_points if 100 <= point.co[0] <= 140]
+    for point in edited:
+        point.co[1] += 4.0                                                 # a 4σ jaw edit over 41 frames
+    fcurve.update()
+    assert run_op(bpy.ops.orthoface.write_report, directory=str(tmp_path)).finished
+    nat = json.loads((tmp_path / "report.json").read_text())["naturalness"]
+    original = np.array(nat["distance"], dtype=float)
+    now = np.array(nat["edited"]["distance"], dtype=float)
+    rows = (np.array(nat["frames"]) >= 100) & (np.array(nat["frames"]) <= 140)
+    assert nat["edited"]["frames_changed"] == len(edited) == rows.sum()
+    assert (now[rows] > original[rows]).all()
+    assert now[~rows] == pytest.approx(original[~rows], abs=1e-3)
+    markdown = (tmp_path / "report.md").read_text()
+    assert "the take as captured" in markdown and f"the curves now ({len(edited)} frames changed" in markdown

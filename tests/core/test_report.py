@@ -209,3 +209,27 @@ def test_protocol_stretches_cap_the_pairs_and_spread_over_the_runs():
     for stretch in stretches:                                       # contiguous frames of one run
         assert np.all(np.diff(stretch[:, 0, 0]) == 1)
     assert report.protocol_stretches(runs, 40000) == []             # no run outlasts the lag
+
+
+def test_the_naturalness_shows_the_curves_as_edited_beside_the_take(demo, tmp_path):
+    take, stable, model = demo
+    weights = model.project(stable, take.labels)
+    edited = weights.copy()
+    jaw = model.region_components["jaw"]
+    edited[200:260, jaw] += 3 * model.standard_deviations[jaw]                  # a 3σ edit over 60 frames
+    figures = report.quality_figures(model, stable, take.labels, take.rate, edited_weights=edited)
+    nat = figures["naturalness"]
+    assert nat["edited"]["frames_changed"] == 60
+    original, now = np.array(nat["distance"]), np.array(nat["edited"]["distance"])
+    assert (now[200:260] > original[200:260]).all()
+    assert now[:200] == pytest.approx(original[:200], abs=1e-3)
+    assert nat["edited"]["max"] == pytest.approx(float(np.max(model.naturalness(edited))), abs=1e-3)
+    paths = report.write_report(figures, tmp_path)
+    markdown = paths["markdown"].read_text()
+    assert "| the take as captured |" in markdown and "| the curves now (60 frames changed" in markdown
+    image = plot.read_png(paths["naturalness"])
+    captured_ink, now_ink = (np.all(image == colour, axis=-1).mean() for colour in plot.PALETTE[:2])
+    assert now_ink > 0.001 and captured_ink > 0      # the captured line shows where the edit left it (on top: now)
+    with pytest.raises(ValueError, match="edited weights"):
+        report.quality_figures(model, stable, take.labels, take.rate, edited_weights=edited[:-1])
+    assert figures["model"]["statistics_note"] is None
