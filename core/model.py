@@ -668,20 +668,24 @@ def _weight_change_covariance(positions, marker_indices, basis, mean, take_start
             return weights[lag:] - weights[:-lag]
         return weights[2:] - 2 * weights[1:-1] + weights[:-2]
 
+    # Temporaries are dropped as soon as they are used: the pass stays within a few (block x K) arrays beside the
+    # block's float64 projection.
     for start in range(0, n_frames, CHUNK_FRAMES):
         block_weights = weights_of(slice(start, start + CHUNK_FRAMES))
         distances[start:start + len(block_weights)] = np.linalg.norm(block_weights @ whitening, axis=1)
         weights = np.concatenate([previous, block_weights])
+        del block_weights
         first = start - len(previous)
-        steps = np.diff(weights, axis=0)
-        sizes[first:first + len(steps)] = np.linalg.norm(steps, axis=1)
+        sizes[first:first + len(weights) - 1] = np.linalg.norm(np.diff(weights, axis=0), axis=1)
         for name, width in widths.items():
             skip = max(0, len(previous) - width)        # spans ending in the new block only, each counted once
             if len(weights) - skip > width:
                 values = span_values(name, weights[skip:])
-                kept = values[usable[name][first + skip:first + skip + len(values)]]
-                products[name] += kept.T @ kept
-        previous = weights[-carried:]
+                values[~usable[name][first + skip:first + skip + len(values)]] = 0.0     # in place, no copy
+                products[name] += values.T @ values
+                del values
+        previous = weights[-carried:].copy()
+        del weights
     fine = ~boundary
     typical = np.median(sizes[fine]) if fine.any() else 0.0
     jumps = fine & (sizes > JUMP_FACTOR * typical) if typical > 0 else np.zeros_like(fine)
