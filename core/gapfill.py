@@ -33,7 +33,7 @@ Training (where Σ and the pattern fill's correlations come from): the take itse
 coordinates from the frames where both are seen: for a take without gaps elsewhere, its complete frames; a take
 longer than 12,000 frames at 60 Hz learns from evenly spaced 10 s blocks adding up to that, so the cost stays
 flat), or other takes of the same markers, or a fitted :class:`~core.model.OrthoBlendshapeModel` (its
-frame-to-frame weight-change covariance mapped back to markers; markers outside its regions are then filled
+weight-change covariance (over 0.1 s, noise removed) mapped back to markers; markers outside its regions are then filled
 from the gap's edges alone), or a :class:`FillStatistics` made once with :func:`fill_statistics` and reused.
 
 Cost: the ridged covariance is inverted once; each group of overlapping gaps then solves a system the size of
@@ -307,7 +307,9 @@ def _normalised_statistics(labels, covariance, covered, n_changes, source) -> Fi
 
 
 def _model_statistics(model, labels: list[str]) -> FillStatistics:
-    """A fitted model's frame-to-frame weight-change covariance, mapped back onto its markers."""
+    """A fitted model's weight-change covariance, mapped back onto its markers. Not the statistics the take itself
+    gives (those are marker changes at several lags, pairwise over gaps): the model's are weight changes over
+    :data:`core.model.CHANGE_SPAN_S`, the capture noise removed, as propagation uses them."""
     if getattr(model, "names", None) is None:
         raise ValueError("the model used as training is not fitted")
     position = {label: i for i, label in enumerate(labels)}

@@ -31,11 +31,11 @@ NATURALNESS_PERCENTILE = 99.9
 # Frames per second assumed when ``fit`` is not told the take's rate (the AnimFace and most optical takes).
 DEFAULT_RATE = 60.0
 # Seconds spanned by the weight changes the propagation learns from. One frame at 60-120 Hz is mostly marker
-# jitter (0.5 mm of noise cut the default's 2 s gain from 10.9% to 3.1% on the stabilised AnimFace takes), and a
+# jitter (0.5 mm of noise cut the default's 2 s gain from 10.9% to 3.5% on the stabilised AnimFace takes), and a
 # span in frames would change meaning with the rate. Chosen on the quality protocol (README, issue 18): with the
 # noise floor removed, 0.1 s keeps the noise-free gains (19.5% / 11.1% at 0.5 s / 2 s against 19.4% / 10.9%
-# from one frame) and 86-94% of them under 0.5 mm of noise; 0.25 s or several lags averaged lose 0.5 point
-# noise-free, smoothing the weights is as good but cannot skip a jump without smearing it.
+# from one frame) and 95% of them under 0.5 mm of noise; 0.25 s or several lags averaged lose 0.5 point
+# noise-free; smoothed weights are as good but would smear the jumps a streaming fit only finds after its pass.
 CHANGE_SPAN_S = 0.1
 
 
@@ -148,7 +148,7 @@ class OrthoBlendshapeModel:
         where a new take begins when several are concatenated, so the jump between takes is not learned as
         motion; jumps far beyond the take's usual frame-to-frame change are skipped anyway.
         """
-        lag = change_lag_frames(rate)
+        lag = lag_frames_for(rate)
         labels = unique_labels(labels, "fit labels")
         positions, _ = _as_frames(positions, len(labels), "fit positions")
         n_frames = positions.shape[0]
@@ -589,7 +589,9 @@ def _raise_nan(block, indices, labels, frame_offset):
 # A frame-to-frame change this many times the take's median change is a cut between takes (or a marker swap),
 # not motion: it is left out of the change statistics.
 JUMP_FACTOR = 20.0
-def change_lag_frames(rate: float) -> int:
+
+
+def lag_frames_for(rate: float) -> int:
     """Frames spanning :data:`CHANGE_SPAN_S` at ``rate`` frames per second (at least 1)."""
     if not (np.isfinite(rate) and rate > 0):
         raise ValueError(f"the take's frame rate must be a positive number of frames per second, got {rate!r}")

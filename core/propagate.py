@@ -12,18 +12,19 @@ a small matrix ``T`` (edited components × K) and a batch of frames costs one ma
     for its component coefficients on those coordinates only and updates only the other markers; a node with
     none projects like ``"hierarchical"``. The edit stays exact. The solve is regularised least squares (MAP
     under a Gaussian prior on the node's coefficients, their variances those of the training take's
-    frame-to-frame changes, :data:`PINNED_RIDGE`): plain least squares on a few known markers is
+    changes, :data:`PINNED_RIDGE`): plain least squares on a few known markers is
     ill-conditioned, and a 1σ brow edit moved a free weight by 138σ on a real take.
 ``"conditional"`` — the Gaussian conditional expectation of the free regions' weight change given the edited
-    regions' change and no change of the locked ones. The Gaussian is that of the training take's frame-to-frame
-    weight changes (ridge-regularised): an edit is a change, and how regions change together is what predicts
+    regions' change and no change of the locked ones. The Gaussian is that of the training take's weight changes
+    over :data:`core.model.CHANGE_SPAN_S` with the capture noise's share removed (ridge-regularised; a one-frame
+    change at 60-120 Hz is mostly marker jitter): an edit is a change, and how regions change together is what predicts
     it (the static pose covariance also holds slow drifts between expressions, and predicts held-out edits
     worse). Statistically optimal for Gaussian motion, and the default: it predicts best on held-out real takes
     (README, benchmark).
 
 Every method is then gain-limited (:func:`limit_gain`): a 1σ edit of one weight moves no free weight by more
 than :data:`MAX_GAIN` σ, whatever the take. On the AnimFace takes the regularised methods stay well inside it
-(worst 2.4σ, conditional on a stabilised take), so the limit is a guarantee, not the method.
+(worst 2.3σ, conditional on a stabilised take), so the limit is a guarantee, not the method.
 
 Several edited regions are handled together: a frame's edited set is the regions whose weights differ there,
 and frames are grouped by that set. For ``"hierarchical"`` and ``"pinned"`` the up phase visits all edited
@@ -75,7 +76,7 @@ def _node_basis(model, node: str) -> np.ndarray:
 
 
 def _node_prior_variances(model, node_basis: np.ndarray) -> np.ndarray:
-    """Variance of each node coefficient in the training take's frame-to-frame changes, as the region model
+    """Variance of each node coefficient in the training take's changes (``weight_change_covariance``), as the model
     sees them (the node's components mapped onto the 30 weights): the prior of the pinned solve."""
     mapped = node_basis @ model.basis.T                                  # (k, K)
     return np.einsum("jk,kl,jl->j", mapped, model.weight_change_covariance, mapped, optimize=True)

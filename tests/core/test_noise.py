@@ -5,7 +5,7 @@ import pytest
 
 import core
 from core.evaluate import add_marker_noise, propagation_quality
-from core.model import CHANGE_SPAN_S, OrthoBlendshapeModel, change_lag_frames
+from core.model import CHANGE_SPAN_S, OrthoBlendshapeModel, lag_frames_for
 from core.synth import demo_take
 
 LAGS_S = (0.5, 2.0)
@@ -58,11 +58,11 @@ def test_resampling_to_30_or_120_hz_keeps_the_gain(noise_m, animface_regions):
 
 
 def test_the_change_span_is_in_seconds():
-    assert change_lag_frames(60) == round(CHANGE_SPAN_S * 60) and change_lag_frames(120) == 2 * change_lag_frames(60)
-    assert change_lag_frames(1) == 1
+    assert lag_frames_for(60) == round(CHANGE_SPAN_S * 60) and lag_frames_for(120) == 2 * lag_frames_for(60)
+    assert lag_frames_for(1) == 1
     for bad in (0, -30, float("nan")):
         with pytest.raises(ValueError, match="frame rate"):
-            change_lag_frames(bad)
+            lag_frames_for(bad)
     take = demo_take(seconds=3.0, rate=60.0, seed=2)
     with pytest.raises(ValueError, match="frame rate"):
         OrthoBlendshapeModel.fit(take.positions, take.labels, take.regions, rate=0)
