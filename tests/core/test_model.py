@@ -98,7 +98,7 @@ def _reference_change_statistics(segments, lag):
     return _psd(changes.T @ changes / len(changes) - 2 * noise), noise
 
 
-def test_weight_change_covariance_skips_take_boundaries_and_jumps(demo):
+def test_weight_change_covariance_skips_take_boundaries_and_jumps(demo, monkeypatch):
     take, stable = demo
     first, second = stable[:200], stable[300:480] + 0.01          # two takes; the second is offset 1 cm
     joined = np.concatenate([first, second])
@@ -112,6 +112,12 @@ def test_weight_change_covariance_skips_take_boundaries_and_jumps(demo):
     unmarked = OrthoBlendshapeModel.fit(joined, take.labels, take.regions, rate=60)
     assert np.allclose(unmarked.weight_change_covariance, model.weight_change_covariance, rtol=1e-8,
                        atol=1e-12 * np.abs(motion).max())
+    # The same in blocks shorter than the span, with the jump inside one: spans across it found and taken out.
+    monkeypatch.setattr(model_module, "CHUNK_FRAMES", 4)
+    blocked = OrthoBlendshapeModel.fit(joined, take.labels, take.regions, rate=60)
+    assert np.allclose(blocked.weight_change_covariance, model.weight_change_covariance, rtol=1e-8,
+                       atol=1e-12 * np.abs(motion).max())
+    assert np.allclose(blocked.weight_noise_covariance, noise, rtol=1e-8, atol=1e-12 * np.abs(noise).max())
     with pytest.raises(ValueError, match="take_starts"):
         OrthoBlendshapeModel.fit(joined, take.labels, take.regions, take_starts=[1000])
 
