@@ -104,7 +104,7 @@ def test_build_model_object(demo, run_op, model_ops, take_data, core, blend_data
 
 
 def test_model_cache_and_storage(demo, run_op, model_ops, core, schema, blend_data):
-    _, coll = demo
+    take, coll = demo
     assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
     obj = bpy.data.objects[f"{coll.name} Model"]
     model = model_ops.get_model(obj)
@@ -120,6 +120,10 @@ def test_model_cache_and_storage(demo, run_op, model_ops, core, schema, blend_da
             np.testing.assert_array_equal(stored[key], value)
     np.testing.assert_array_equal(decoded.basis, model.basis)
     assert decoded.names == model.names and decoded.regions == model.regions
+    # The change statistics' span, at the take's rate, survives the ID properties (not an "older version" model).
+    assert decoded.fit_rate == model.fit_rate == take.rate
+    assert decoded.change_lag_frames == core.model.lag_frames_for(take.rate) and decoded.statistics_note is None
+    np.testing.assert_array_equal(decoded.weight_noise_covariance, model.weight_noise_covariance)
 
 
 def test_project_keys_and_evaluation(demo, run_op, model_ops, take_data, blend_data, schema):
