@@ -33,7 +33,7 @@ def bench_fit() -> list[Row]:
     input_mb = big.nbytes / 1e6
 
     start = time.perf_counter()
-    ours_mb, _ = peak_memory_mb(lambda: OrthoBlendshapeModel.fit(big, take.labels, take.regions, rate=120))
+    ours_mb, _ = peak_memory_mb(lambda: OrthoBlendshapeModel.fit(big, take.labels, take.regions, rate=take.rate))
     ours_s = time.perf_counter() - start
 
     def plain_numpy():
@@ -52,7 +52,7 @@ def bench_fit() -> list[Row]:
 
 def bench_speed() -> list[Row]:
     take, stable = _demo_stable()
-    model = OrthoBlendshapeModel.fit(stable, take.labels, take.regions)
+    model = OrthoBlendshapeModel.fit(stable, take.labels, take.regions, rate=take.rate)
     frames = np.tile(stable, (5, 1, 1))[:10_000]
     project_s = best_time(lambda: model.project(frames, labels=take.labels), repeat=5)
     plain_s = best_time(lambda: (frames.reshape(len(frames), -1)[:, :258] - model.mean) @ model.basis.T, repeat=5)

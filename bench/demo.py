@@ -329,12 +329,12 @@ class _Job:
         captured = model.values_to_weights(self.captured[rows])
         edit = captured.copy()
         edit[:, brow] += model.values_to_weights(change)[:, brow]
-        propagated = naturalness(model.weights_to_values(model.propagate(captured, edit)))
+        propagation = model.weights_to_values(model.propagate(captured, edit))
+        propagated = naturalness(propagation)
         written = naturalness(self.captured[rows] + change)
         now = naturalness(self.blend_data.read_shape_key_values(self.key, model.names, frames[rows]))
         fitted = naturalness(before)
-        drift = np.abs(model.weights_to_values(model.values_to_weights(self.captured[rows] + change)
-                                               - model.propagate(captured, edit))).max()
+        drift = float(np.abs(self.captured[rows] + change - propagation).max())         # σ, as the sliders
         threshold = model.naturalness_threshold
         peak = int(np.argmax(lift["right_eyebrow"]))
         self.result.figures["figure_6"] = {
@@ -348,11 +348,13 @@ class _Job:
                 f"{lift['right_eyebrow'][peak]:+.1f} mm at frame {frames[rows][peak]:g}, at least {share.min():.0%} "
                 f"of it on the {rows.size} frames past half the raise. Naturalness there: the propagation at most "
                 f"{propagated.max():.1f}{limit}")
-        if threshold is not None and max(written.max(), now.max()) > threshold:
+        if threshold is not None and written.max() > threshold:
             line += (f"; as live mode wrote it {written.max():.1f}, over the threshold: its control-key refit of the "
                      f"propagated spans ({CURVE_TOLERANCE_MM:g} mm tolerance) moves free weights up to {drift:.1f} σ "
-                     f"off the propagation; the curves now {now.max():.1f} (the curve fit alone had these frames at "
-                     f"{fitted.max():.1f})")
+                     f"off the propagation")
+        if threshold is not None and now.max() > threshold:
+            line += (f"; the curves now {now.max():.1f}, over the threshold (the curve fit alone had these frames at "
+                     f"up to {fitted.max():.1f})")
         shortfalls = []
         if share.min() < FIGURE_6_SHARE:
             column, _ = _vertical_component(model, "right_eyebrow")
