@@ -131,15 +131,15 @@ def natural_signs(model, up=(0.0, 0.0, 1.0), forward=(0.0, -1.0, 0.0)) -> np.nda
 
 def flip_components(model, columns: Sequence[int]) -> None:
     """Reverse the sign of components ``columns`` of ``model`` in place: basis rows, the weight covariances'
-    rows and columns, and the mean weights if the model keeps them. Weights of the flipped components must be
-    negated with them (the pose ``mean + weights @ basis`` is unchanged)."""
+    (poses, changes, noise) rows and columns, and the mean weights if the model keeps them. Weights of the
+    flipped components must be negated with them (the pose ``mean + weights @ basis`` is unchanged)."""
     columns = np.asarray(columns, dtype=int)
     if columns.size == 0:
         return
     sign = np.ones(len(model.names))
     sign[columns] = -1.0
     model.basis = model.basis * sign[:, None]
-    for name in ("weight_covariance", "weight_change_covariance"):
+    for name in ("weight_covariance", "weight_change_covariance", "weight_noise_covariance"):
         matrix = getattr(model, name, None)
         if matrix is not None:
             setattr(model, name, matrix * np.outer(sign, sign))
