@@ -39,8 +39,8 @@ METHOD_LABELS = {
 }
 
 #: Edit Falloff's default (frames): a slider dragged on one frame blends into 12 frames either side. Measured on
-#: the AnimFace takes (60 Hz): a region's main blendshape stays half-correlated with itself over 17-90 frames
-#: (the jaw's fastest, 17-22), so 12 frames (0.2 s) is a movement's rise, shorter than any region's own motion.
+#: the AnimFace takes (60 Hz): each region's main blendshape stays half-correlated with itself over 17 to 90 frames
+#: (tests/core/test_animator_math.py), so 12 frames (0.2 s) is shorter than any region's own motion there.
 DEFAULT_EDIT_FALLOFF = 12
 
 def _is_model_object(self, obj) -> bool:

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 
 import core
-from core import mirror, neutral, sliders
+from core import axes, mirror, neutral, sliders
 from core.model import OrthoBlendshapeModel
 from core.synth import demo_take
+from testdata import ANIMFACE_REFERENCE, ANIMFACE_REGIONS, ANIMFACE_TAKES, animface_path
 
 UP, FORWARD = (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 
@@ -159,3 +160,28 @@ def test_on_real_capture_the_jaw_slider_opens_the_jaw():
     assert sliders.measure(model, axes.BLENDER_UP, axes.BLENDER_FORWARD).labels[jaw] == "Open"
     motion = _region_motion(model, jaw).mean(axis=0)
     assert motion[2] < 0 and motion[1] > 0                         # down, and back (away from the viewer)
+
+
+def _half_correlation_lag(curve: np.ndarray) -> int:
+    """Frames until a curve's autocorrelation first drops below one half."""
+    x = curve - curve.mean()
+    correlation = np.correlate(x, x, "full")[x.size - 1:]
+    return int(np.argmax(correlation / correlation[0] < 0.5))
+
+
+def test_the_default_edit_falloff_is_shorter_than_any_regions_own_motion():
+    """Edit Falloff's default (12 frames either side) against the AnimFace takes (60 Hz): each region's main
+    blendshape stays half-correlated with itself for 17 to 90 frames, so a drag blends over less than any
+    region's own movement."""
+    default = 12                     # props.DEFAULT_EDIT_FALLOFF (props needs bpy)
+    lags = []
+    for name in ANIMFACE_TAKES:
+        take = core.mocap.read(str(animface_path(name)))
+        positions = axes.to_blender(take.positions, "Y", 1.0)
+        reference = [take.labels.index(label) for label in ANIMFACE_REFERENCE]
+        stable = core.stabilize.remove_rigid_motion(positions, reference).positions
+        model = OrthoBlendshapeModel.fit(stable, take.labels, ANIMFACE_REGIONS)
+        weights = model.project(stable)
+        lags += [_half_correlation_lag(weights[:, model.region_components[r][0]]) for r in model.region_names]
+    assert min(lags) >= 17 and max(lags) <= 90, (min(lags), max(lags))
+    assert default < min(lags)
