@@ -285,6 +285,27 @@ def _capped_error(delta, metric, tolerance) -> np.ndarray:
     return bound
 
 
+def handles_to_fix_between(key_frames, key_values, handle_left, handle_right, first: int, last: int,
+                           parameterisation: str = DEFAULT_PARAMETERISATION, tolerance: float = 1e-4):
+    """:func:`handles_to_fix` for keys ``first``..``last`` changed (moved, inserted: everything else as the
+    spline left it), in O(changed keys): only keys ``first - 1``..``last + 1`` can have stale handles (a key's
+    tangent depends on itself and its two neighbours), and their correct handles come from keys ``first - 2``..
+    ``last + 2`` alone. Returns ``(indices, left, right)``: the stale keys and their correct handles."""
+    x, y = _check_keys(key_frames, key_values)
+    first, last = max(int(first), 0), min(int(last), x.size - 1)
+    lo, hi = max(first - 2, 0), min(last + 2, x.size - 1)
+    left, right = bezier_handles(x[lo:hi + 1], y[lo:hi + 1], parameterisation)
+    affected = np.arange(max(first - 1, 0), min(last + 1, x.size - 1) + 1)
+    left, right = left[affected - lo], right[affected - lo]
+
+    def differs(given, correct):
+        stored = np.asarray(correct, dtype=np.float32).astype(np.float64)
+        return np.abs(np.asarray(given, dtype=np.float64)[affected] - stored).max(axis=1) > tolerance
+
+    stale = differs(handle_left, left) | differs(handle_right, right)
+    return affected[stale], left[stale], right[stale]
+
+
 # ----------------------------------------------------------------------------------------------------------
 # Fitting
 
@@ -480,12 +501,12 @@ def _responsible_keys(delta, error, keyed, metric, tolerance, joint_keys, grid=N
     return picks
 
 
-def _key_grid(frames, key_step):
-    """(previous, next) grid frame index of every frame index, for keys on ``frames[0] + n * key_step``; None for
-    no grid. -1 / len(frames) where there is none on that side."""
+def _key_grid(frames, key_step, origin=None):
+    """(previous, next) grid frame index of every frame index, for keys on ``origin + n * key_step`` (default
+    ``frames[0]``); None for no grid. -1 / len(frames) where there is none on that side."""
     if key_step is None:
         return None
-    steps = (frames - frames[0]) / key_step
+    steps = (frames - (frames[0] if origin is None else origin)) / key_step
     on_grid = np.abs(steps - np.round(steps)) < 1e-6
     index = np.arange(frames.size)
     previous = np.maximum.accumulate(np.where(on_grid, index, -1))
@@ -521,7 +542,7 @@ def _snap_to_grid(picks, keyed_curve, grid, off_grid=True):
 
 
 def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisation, joint_keys, float32,
-                          key_step=None, key_values=None):
+                          key_step=None, key_values=None, grid_origin=None):
     """Insert interpolating keys until no frame's region error exceeds ``tolerance``; returns
     (keyed, per-frame error, rounds, key values (F, C) per frame: the value a key on that frame has).
 
@@ -530,7 +551,7 @@ def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisa
     value back (a local repair, like an insertion). Only the frames a change can affect are re-evaluated.
     """
     keyed = keyed.copy()
-    grid = _key_grid(frames, key_step)
+    grid = _key_grid(frames, key_step, grid_origin)
     n_frames, n_curves = values.shape
     key_values = values.copy() if key_values is None else np.array(key_values, dtype=np.float64)
     if float32:
@@ -699,40 +720,127 @@ def _greedy_curve(frames, data, budget, parameterisation) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------------------
 # Rewriting fitted curves
 
+# Kept keys on each side of a rewritten span that the local refit starts with (doubled while it reaches them).
+REFIT_MARGIN = 4
+
+
 def refit_span(frames, target, curves, start: float, end: float, metric, tolerance: float, *,
                parameterisation: str = DEFAULT_PARAMETERISATION, key_step: float | None = KEY_STEP,
-               float32: bool = True) -> RegionFit:
+               float32: bool = True, margin: int = REFIT_MARGIN) -> RegionFit:
     """Control keys for a fitted region whose values changed between frames ``start`` and ``end`` (e.g. written by
-    propagation): keys outside that span stay as they are, keys inside it are dropped, and new keys are inserted
-    (greedy, as :func:`fit_region`) until the region's curves are within ``tolerance`` mm of ``target`` (F, C) at
-    every frame of ``frames``. Outside the span ``target`` should be the current curves (propagation did not
-    change them there); keys the animator moved off the sample frames are kept (as extra check frames).
-    ``curves``: the region's current :class:`ControlCurve` list.
+    propagation), in O(span): keys outside that span stay exactly as they are, keys inside it are dropped, and new
+    keys are inserted (greedy, as :func:`fit_region`) until the region's curves are within ``tolerance`` mm of
+    ``target`` (F, C) on every frame of ``frames`` the rewrite changes. Only ``target`` inside the span is read:
+    outside it the target is the curves themselves (propagation did not change them there). Keys the animator
+    moved off the sample frames are kept (as extra check frames). ``curves``: the region's current
+    :class:`ControlCurve` list; the new curves are Catmull-Rom everywhere, so C1 at the joins.
+
+    **Why a window suffices.** A Catmull-Rom segment depends on its two keys and their neighbours. Keys inserted
+    in the span change the tangents of the kept keys next to it, so the curve changes from the second kept key
+    before the span to the second after, and nowhere else. The refit therefore runs on a window of ``margin``
+    kept keys either side (per curve; the region's window is their union). In the window, a curve's outermost
+    kept key is an end key (its tangent the secant, not the true one), which changes only its outermost segment;
+    there the target is the window spline's own initial values, and since a Hermite segment is linear in its end
+    tangents, the error there equals the true error as long as no key is inserted in that segment. If one is,
+    the margin doubles and the refit runs again (at worst on the whole take): the result is the same keys the
+    whole-take refit would insert.
     """
-    frames, target, metric, tolerance = _check_region_input(frames, target, metric, tolerance)
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    target = np.asarray(target, dtype=np.float64)
+    if target.ndim == 1:
+        target = target[:, None]
+    if target.ndim != 2 or target.shape[0] != frames.size:
+        raise ValueError(f"values must be (F, C) with F = {frames.size} frames, got shape {target.shape}")
     if len(curves) != target.shape[1]:
         raise ValueError(f"{len(curves)} curves for a region of {target.shape[1]}")
-    kept = [(c.key_frames < start) | (c.key_frames > end) for c in curves]
-    extra = np.setdiff1d(np.concatenate([c.key_frames[k] for c, k in zip(curves, kept, strict=True)]), frames)
-    grid = np.union1d(frames, extra)
-    values = np.column_stack([np.interp(grid, frames, target[:, c]) for c in range(target.shape[1])])
-    keyed = np.zeros((len(curves), grid.size), dtype=bool)
-    key_values = values.copy()
-    for c, (curve, k) in enumerate(zip(curves, kept, strict=True)):
-        index = np.searchsorted(grid, curve.key_frames[k])
+    if frames.size == 0:
+        raise ValueError("no frames to fit")
+    side = max(int(margin), 2)
+    while True:
+        fit, complete = _refit_window(frames, target, curves, float(start), float(end), metric, tolerance,
+                                      parameterisation, key_step, float32, side)
+        if complete:
+            return fit
+        side *= 2
+
+
+def _refit_window(frames, target, curves, start, end, metric, tolerance, parameterisation, key_step, float32,
+                  side) -> tuple[RegionFit, bool]:
+    """One try of :func:`refit_span` with ``side`` kept keys either side; returns (fit, whether it is valid: no
+    key landed in a curve's outermost window segment, or the window reached the take's ends)."""
+    n_curves = len(curves)
+    low, high = frames[0], frames[-1]
+    left_guard, right_guard = np.full(n_curves, -np.inf), np.full(n_curves, np.inf)
+    for c, curve in enumerate(curves):
+        x = np.asarray(curve.key_frames, np.float64)
+        left, right = x[x < start], x[x > end]
+        low = min(low, x[0]) if x.size else low
+        high = max(high, x[-1]) if x.size else high
+        if left.size > side:
+            left_guard[c] = left[-side + 1]           # the outermost segment ends here: no key may go before it
+        if right.size > side:
+            right_guard[c] = right[side - 2]
+    # The region's window: from the outermost kept key of the curve reaching furthest, else the take's ends.
+    window_low = low if np.isneginf(left_guard).any() else min(
+        float(np.asarray(c.key_frames)[np.asarray(c.key_frames) < start][-side]) for c in curves)
+    window_high = high if np.isposinf(right_guard).any() else max(
+        float(np.asarray(c.key_frames)[np.asarray(c.key_frames) > end][side - 1]) for c in curves)
+    open_low, open_high = window_low <= low, window_high >= high
+    first = int(np.searchsorted(frames, window_low, side="left"))
+    last = int(np.searchsorted(frames, window_high, side="right"))
+    sample_frames, sample_target = frames[first:last], target[first:last]
+    kept = [(np.asarray(c.key_frames) < start) | (np.asarray(c.key_frames) > end) for c in curves]
+    in_window = [(np.asarray(c.key_frames) >= window_low) & (np.asarray(c.key_frames) <= window_high)
+                 for c in curves]
+    extra = np.setdiff1d(np.concatenate([np.asarray(c.key_frames)[k & w]
+                                         for c, k, w in zip(curves, kept, in_window, strict=True)]), sample_frames)
+    grid = np.union1d(sample_frames, extra)
+    if grid.size == 0:
+        grid = np.array([float(start)])
+    keyed = np.zeros((n_curves, grid.size), dtype=bool)
+    key_values = np.zeros((grid.size, n_curves))
+    values = np.empty((grid.size, n_curves))
+    outside = (grid < start) | (grid > end)
+    for c, (curve, k, w) in enumerate(zip(curves, kept, in_window, strict=True)):
+        x, y = np.asarray(curve.key_frames, np.float64), np.asarray(curve.key_values, np.float64)
+        mine = k & w
+        index = np.searchsorted(grid, x[mine])
         keyed[c, index] = True
-        key_values[index, c] = curve.key_values[k]      # kept keys keep their values (least-squares ones too)
-        # ... and are their own target: outside the span the target is the curve, which passes through its keys
-        # (the last key past the last sample, see _pad_to_grid, would otherwise be compared with a clamped one).
-        values[index, c] = curve.key_values[k]
-    keyed[:, [0, -1]] = True
-    keyed, error, rounds, key_values = _greedy_interpolating(grid, values, metric, tolerance, keyed,
-                                                             parameterisation, False, float32, key_step,
-                                                             key_values=key_values)
-    fitted = [ControlCurve(grid[keyed[c]].copy(), key_values[keyed[c], c]) for c in range(len(curves))]
-    error = marker_error(_region_values(grid, keyed, [f.key_values for f in fitted], parameterisation) - values,
-                         metric)
-    return RegionFit(fitted, float(error.max(initial=0.0)), rounds, tolerance)
+        key_values[index, c] = y[mine]
+        # Outside the span the target is the window's own spline (see refit_span), inside it the values asked
+        # (between samples, e.g. on a key the animator moved off them, interpolated).
+        column = np.interp(grid, sample_frames, sample_target[:, c]) if sample_frames.size else np.zeros(grid.size)
+        if w.any():
+            # ... the curve as it is: the window's keys, those in the span too.
+            column[outside] = _evaluate(x[w], y[w], grid[outside], parameterisation)
+        values[:, c] = column
+    if open_low:
+        keyed[:, 0] = True
+    if open_high:
+        keyed[:, -1] = True
+    checked_values = values.copy()
+    _check_region_input(grid, values, metric, tolerance)
+    keyed_before = keyed.copy()
+    keyed, _, rounds, key_values = _greedy_interpolating(grid, values, metric, float(tolerance), keyed,
+                                                         parameterisation, False, float32, key_step,
+                                                         key_values=np.where(keyed.T, key_values, values),
+                                                         grid_origin=frames[0])
+    added = keyed & ~keyed_before
+    valid = True
+    for c in range(n_curves):
+        new = grid[added[c]]
+        if (not open_low and np.any(new < left_guard[c])) or (not open_high and np.any(new > right_guard[c])):
+            valid = False
+    fitted = []
+    for c, curve in enumerate(curves):
+        x, y = np.asarray(curve.key_frames, np.float64), np.asarray(curve.key_values, np.float64)
+        before, after = x < window_low, x > window_high
+        fitted.append(ControlCurve(np.concatenate([x[before], grid[keyed[c]], x[after]]),
+                                   np.concatenate([y[before], key_values[keyed[c], c], y[after]])))
+    error = marker_error(_region_values(grid, keyed, [key_values[keyed[c], c] for c in range(n_curves)],
+                                        parameterisation) - checked_values, metric)
+    return RegionFit(fitted, float(error.max(initial=0.0)), rounds, float(tolerance)), valid or (open_low and
+                                                                                                 open_high)
 
 
 def baseline_after_rewrite(baseline, before, after) -> np.ndarray:

@@ -35,7 +35,7 @@ from bpy.props import EnumProperty, FloatProperty
 
 from .. import schema
 from ..core import catmull_rom, storage
-from . import backups, blend_data
+from . import backups, blend_data, key_memory
 from . import model as model_ops
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, projected_model_poll
 
@@ -341,25 +341,39 @@ class ORTHOFACE_OT_fix_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
 # ----------------------------------------------------------------------------------------------------------
 # Propagation into fitted regions
 
-def write_control_keys(obj, region: str, frames, values, start: float, end: float, tolerance: float | None = None):
+def write_control_keys(obj, region: str, frames, values, start: float, end: float, tolerance: float | None = None,
+                       shapes=None):
     """Write new ``values`` (F, C) at ``frames`` of fitted ``region``, changed only between frames ``start`` and
-    ``end``, as control keys: keys outside the span stay, the span is refitted within ``tolerance`` mm (default:
-    the fit's). Returns the region's :class:`core.catmull_rom.RegionFit`. For propagation writing into a fitted
-    region; the caller stores its snapshot from the curves read back afterwards."""
+    ``end``, as control keys: keys outside the span stay exactly as they are (interpolation, handle types and
+    all), the span is refitted within ``tolerance`` mm (default: the fit's) in O(span)
+    (:func:`core.catmull_rom.refit_span`), and only the keys that differ are written
+    (:func:`operators.key_memory.splice_control_keys`). ``shapes``: the region's curves' key shapes as read this
+    update (default: read now). Returns the region's :class:`core.catmull_rom.RegionFit`. For propagation writing
+    into a fitted region; the caller stores its snapshot from the curves read back afterwards."""
     model = model_ops.get_model(obj)
     key = model_ops.model_key(obj)
     comps, metric = region_metric(model, region)
-    model_ops.check_displayable(values, [model.names[c] for c in comps], frames)
-    curves = []
-    for c in comps:
-        fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path(model.names[c]))
-        curves.append(catmull_rom.ControlCurve(*blend_data.read_fcurve_keys(fcurve)))
+    frames = np.asarray(frames, np.float64)
+    span = slice(int(np.searchsorted(frames, start, side="left")), int(np.searchsorted(frames, end, side="right")))
+    names = [model.names[c] for c in comps]
+    model_ops.check_displayable(np.asarray(values)[span], names, frames[span])
+    fcurves = [blend_data.find_fcurve(key, blend_data.shape_key_data_path(name)) for name in names]
+    if shapes is None:
+        shapes = [_key_shape(fcurve) for fcurve in fcurves]
+    curves = [catmull_rom.ControlCurve(shape[0][:, 0].copy(), shape[0][:, 1].copy()) for shape in shapes]
     tolerance = float(tolerance or curve_record(obj).get("tolerance") or 0.5)
     fit = catmull_rom.refit_span(frames, values, curves, start, end, metric, tolerance,
                                  parameterisation=PARAMETERISATION)
-    for c, curve in zip(comps, fit.curves, strict=True):
-        write_curve(key, model.names[c], curve.key_frames, curve.key_values)
+    for name, fcurve, shape, curve in zip(names, fcurves, shapes, fit.curves, strict=True):
+        left, right = catmull_rom.bezier_handles(curve.key_frames, curve.key_values, PARAMETERISATION)
+        key_memory.splice_control_keys(fcurve, shape, curve.key_frames, curve.key_values, left, right)
+        model_ops.widen_sliders(key, [name], np.asarray(curve.key_values, np.float64)[:, None])
     return fit
+
+
+def _key_shape(fcurve):
+    view = key_memory.records(fcurve)
+    return blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
 
 
 classes = (

@@ -48,7 +48,7 @@ from bpy.props import EnumProperty, StringProperty
 
 from .. import props, schema
 from ..core import catmull_rom, live_edits, storage
-from . import blend_data
+from . import blend_data, key_memory
 from . import curves as curves_ops
 from . import model as model_ops
 from .base import (
@@ -178,9 +178,17 @@ def _shape_differs(a, b) -> bool:
     return any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
-def _read_changes(state: LiveState, model, key) -> np.ndarray | None:
+def _read_changes(state: LiveState, model, key, fitted_columns: np.ndarray) -> np.ndarray | None:
     """Incremental path: rows whose curve values changed since the last update (``state.current`` updated), or
-    None when a curve changed shape (keys added, removed or moved in time) and the full path must run."""
+    None when a curve changed in a way only the full path handles (a key count or key frame changed on a per-frame
+    curve, a curve appeared or lost its keys, a key dragged past another).
+
+    Every curve is compared with its cached keys straight from Blender's memory (:mod:`operators.key_memory`,
+    about 2.5 ns a key, no copy), so an edit made any way (Graph Editor, slider, a script setting keys through
+    RNA) is found on the update it causes. A per-frame curve's changed keys are its changed rows. A control-key
+    curve is compared whole; when it changed, the moved keys of a fitted curve (``fitted_columns``) first get
+    their Catmull-Rom handles back (the moved key and its neighbours: Fix Curves, locally), then only the frames
+    between the first and last key that differ (:func:`_rewritten_span`) are resampled."""
     fcurves = blend_data.fcurve_collection(key)
     if fcurves is None:
         return None
@@ -190,25 +198,110 @@ def _read_changes(state: LiveState, model, key) -> np.ndarray | None:
         if state.dense[k] is not None:
             if fcurve is None or 2 * len(fcurve.keyframe_points) != state.dense[k].size:
                 return None
-            buffer = blend_data.read_co_into(fcurve, state.spare[k])
-            keys = live_edits.changed_keys(state.dense[k], buffer)
+            keys = _changed_dense_keys(state, k, fcurve)
             if keys is None:
                 return None
             if keys.size:
-                state.current[keys, k] = buffer[2 * keys + 1]
-                state.dense[k], state.spare[k] = buffer, state.dense[k]
+                state.current[keys, k] = state.dense[k][2 * keys + 1]
                 changed.append(keys)
         elif state.sparse[k] is not None:
             if fcurve is None or not len(fcurve.keyframe_points):
                 return None
-            shape = blend_data.read_key_shape(fcurve)
-            if _shape_differs(shape, state.sparse[k]):
-                values = blend_data.sample_fcurve(fcurve, state.frames)
-                changed.append(np.flatnonzero(values != state.current[:, k]))
-                state.current[:, k], state.sparse[k] = values, shape
+            rows = _changed_sparse_rows(state, k, fcurve, bool(np.isin(k, fitted_columns)))
+            if rows is None:
+                return None
+            changed.append(rows)
         elif fcurve is not None and len(fcurve.keyframe_points):
             return None                                      # a curve appeared
     return np.unique(np.concatenate(changed)) if changed else np.zeros(0, int)
+
+
+def _changed_dense_keys(state: LiveState, k: int, fcurve) -> np.ndarray | None:
+    """Keys of per-frame curve ``k`` whose value changed (its cached ``co`` buffer updated), None if one moved in
+    time."""
+    view = key_memory.records(fcurve)
+    if view is None:                                         # no memory view: read through RNA as before
+        buffer = blend_data.read_co_into(fcurve, state.spare[k])
+        keys = live_edits.changed_keys(state.dense[k], buffer)
+        if keys is not None and keys.size:
+            state.dense[k], state.spare[k] = buffer, state.dense[k]
+        return keys
+    keys = np.flatnonzero(view["co_bits"] != state.dense[k].view(np.uint64))
+    if keys.size:
+        co = view["co"][keys]
+        cached = state.dense[k].reshape(-1, 2)
+        if np.any(co[:, 0] != cached[keys, 0]):
+            return None
+        cached[keys, 1] = co[:, 1]
+    return keys
+
+
+def _read_shape(fcurve):
+    view = key_memory.records(fcurve)
+    return blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
+
+
+def _changed_sparse_rows(state: LiveState, k: int, fcurve, fitted: bool) -> np.ndarray | None:
+    """Rows where control-key curve ``k`` now plays differently (caches updated); for a fitted curve, moved keys
+    get their Catmull-Rom handles first."""
+    old, shape = state.sparse[k], _read_shape(fcurve)
+    if not _shape_differs(shape, old):
+        return np.zeros(0, int)
+    if np.any(np.diff(shape[0][:, 0]) <= 0):
+        fcurve.update()                                      # a key dragged past another: sort, then start over
+        return None
+    if fitted:
+        first, last = _differing_keys(old, shape)
+        stale, left, right = catmull_rom.handles_to_fix_between(shape[0][:, 0], shape[0][:, 1], shape[2][:, 2:],
+                                                                shape[2][:, :2], first, last,
+                                                                curves_ops.PARAMETERISATION)
+        stale = np.union1d(stale, _not_free(fcurve, shape, first, last))
+        if stale.size:
+            _, left, right = catmull_rom.handles_to_fix_between(shape[0][:, 0], shape[0][:, 1], shape[2][:, 2:],
+                                                                shape[2][:, :2], first, last,
+                                                                curves_ops.PARAMETERISATION, tolerance=-1.0)
+            lo = max(first - 1, 0)
+            key_memory.set_handles(fcurve, stale, left[stale - lo], right[stale - lo])
+            shape = _read_shape(fcurve)
+    low, high = _rewritten_span(old, shape)
+    window = np.arange(np.searchsorted(state.frames, low, side="left"),
+                       np.searchsorted(state.frames, high, side="right"))
+    values = key_memory.sample_shape(fcurve, shape, state.frames[window])
+    rows = window[values != state.current[window, k]]
+    state.current[rows, k] = values[values != state.current[window, k]]
+    state.sparse[k] = shape
+    return rows
+
+
+def _differing_keys(old, new) -> tuple[int, int]:
+    """First and last key index of ``new`` that differs from ``old`` (key shapes, :func:`_rewritten_span`'s
+    comparison), covering inserted and removed keys."""
+    n = min(len(old[0]), len(new[0]))
+    head = _same_keys(old, new, slice(0, n), slice(0, n))
+    tail = _same_keys(old, new, slice(len(old[0]) - n, None), slice(len(new[0]) - n, None))
+    first = int(np.argmin(head)) if not head.all() else n
+    same_tail = int(np.argmin(tail[::-1])) if not tail.all() else n
+    last = len(new[0]) - 1 - same_tail
+    return min(first, len(new[0]) - 1), max(last, min(first, len(new[0]) - 1))
+
+
+def _same_keys(a, b, in_a: slice, in_b: slice) -> np.ndarray:
+    return ((a[0][in_a] == b[0][in_b]).all(axis=1) & (a[1][in_a] == b[1][in_b])
+            & (a[2][in_a] == b[2][in_b]).all(axis=1))
+
+
+def _not_free(fcurve, shape, first: int, last: int) -> np.ndarray:
+    """Keys ``first - 1``..``last + 1`` whose handles are not FREE (a key inserted by a slider drag: Blender would
+    recalculate its handles)."""
+    view = key_memory.records(fcurve)
+    lo, hi = max(first - 1, 0), min(last + 1, len(shape[0]) - 1)
+    free = blend_data.handle_type_code("FREE")
+    if view is None:
+        left, right = blend_data.read_fcurve_handle_types(fcurve)
+    else:
+        left, right = view["handle_left_type"], view["handle_right_type"]
+    index = np.arange(lo, hi + 1)
+    return index[(left[index] != free) | (right[index] != free)]
 
 
 def _frame_row(state: LiveState, frame: float) -> int | None:
@@ -308,21 +401,40 @@ def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -
         span = np.concatenate(rows)
         columns = model.region_components[region]
         try:
-            curves_ops.write_control_keys(obj, region, state.frames, state.current[:, columns],
-                                          float(state.frames[span.min()]), float(state.frames[span.max()]))
+            curves_ops.write_control_keys(obj, region, state.frames, _column_block(state.current, columns),
+                                          float(state.frames[span.min()]), float(state.frames[span.max()]),
+                                          shapes=[state.sparse[c] for c in columns])
         except ValueError as error:
             raise ModelError(f"Cannot write the {region} curves as control keys: {error}") from error
         stored_rows.append(_take_rewritten(state, fcurves, paths, columns, np.unique(span)))
     full_store = bool(resampled)
     for column, fcurve in resampled:
-        # A control-key curve with new keys plays differently between them: what it now plays is ours.
+        # A control-key curve with new keys plays differently between them: what it now plays is ours. On a
+        # fitted curve the cached keys stay as they were, so the next update finds the new key and makes it
+        # Catmull-Rom (with its neighbours), and propagates what that changes.
         state.current[:, column] = state.snapshot[:, column] = blend_data.sample_fcurve(fcurve, state.frames)
-        state.sparse[column] = blend_data.read_key_shape(fcurve)
+        if model_ops.component_region(model.names[column]) not in fitted:
+            state.sparse[column] = _read_shape(fcurve)
     rows = np.unique(np.concatenate(stored_rows))
     sigma = model.standard_deviations
     if full_store or not blend_data.update_stored_rows(obj, schema.SNAPSHOT_KEY, "weights", state.stored_rows[rows],
                                                        state.snapshot[rows] * sigma):
         _store_snapshot(obj, model, state)
+        return np.arange(state.frames.size)
+    return rows
+
+
+def _column_block(values: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """``values[:, columns]``, as a view (no copy of the whole take) when the columns are consecutive."""
+    columns = np.asarray(columns)
+    if columns.size and np.array_equal(columns, np.arange(columns[0], columns[0] + columns.size)):
+        return values[:, columns[0]:columns[0] + columns.size]
+    return values[:, columns]
+
+
+def _fitted_columns(obj, model) -> np.ndarray:
+    regions = [r for r in curves_ops.fitted_regions(obj) if r in model.region_components]
+    return np.concatenate([model.region_components[r] for r in regions]) if regions else np.zeros(0, int)
 
 
 def _control_key_regions(obj, model, state: LiveState) -> set:
@@ -341,11 +453,11 @@ def _take_rewritten(state: LiveState, fcurves, paths, columns, span: np.ndarray)
     changed = []
     for column in columns:
         fcurve = fcurves.find(paths[column])
-        shape = blend_data.read_key_shape(fcurve)
+        shape = _read_shape(fcurve)
         low, high = _rewritten_span(state.sparse[column], shape)
         window = np.union1d(span, np.arange(np.searchsorted(state.frames, low, side="right"),
                                             np.searchsorted(state.frames, high, side="left")))
-        after = blend_data.sample_fcurve(fcurve, state.frames[window])
+        after = key_memory.sample_shape(fcurve, shape, state.frames[window])
         rows = window[after != state.current[window, column]]
         after = after[after != state.current[window, column]]
         state.snapshot[rows, column] = catmull_rom.baseline_after_rewrite(
@@ -414,15 +526,16 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     key = model_ops.model_key(obj)
     if key is None:
         raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
-    if fix_curves and curves_touched:
-        # Moved control keys of a fitted curve: make it Catmull-Rom again (its moved key's neighbours get new
-        # handles) before diffing, so exactly the frames the spline changed on propagate.
-        curves_ops.fix_control_curves(obj)
     state = _states.get(obj.session_uid) if incremental else None
     rows = None
     if _state_is_current(obj, state):
-        rows = _read_changes(state, model, key) if curves_touched else np.zeros(0, int)
+        # Moved control keys of a fitted curve are made Catmull-Rom again (the moved key and its neighbours get
+        # new handles) as they are found, so exactly the frames the spline changed on propagate.
+        fitted = _fitted_columns(obj, model) if fix_curves else np.zeros(0, int)
+        rows = _read_changes(state, model, key, fitted) if curves_touched else np.zeros(0, int)
     if rows is None:
+        if fix_curves:
+            curves_ops.fix_control_curves(obj)
         state = _build_state(obj, model, key)
     _states[obj.session_uid] = state
     settings = obj.orthoface
@@ -452,12 +565,14 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     if threshold is not None and touched.size:
         natural_before = model.naturalness(state.snapshot[touched] * sigma)
     _refuse_undisplayable(obj, model, state, live)
+    written_rows = live.rows
     if live.written.any() or drag is not None:
         _record_animator_edits(obj, state.frames, live_edits.changed_values(state.snapshot, state.current))
-        _write(obj, model, key, state, live, drag)
+        written_rows = _write(obj, model, key, state, live, drag)
         obj[schema.EDITED_KEY] = True
     if live.rows.size or drag is not None:
-        model_ops.widen_sliders(key, model.names, state.current)    # the viewport shows the curves as keyed
+        # The viewport shows the curves as keyed (only the rows written can need wider sliders).
+        model_ops.widen_sliders(key, model.names, state.current[written_rows])
     if live.written.any() or drag is not None:
         if frame is not None:
             _show_current_frame(key, state, frame)

@@ -1,0 +1,173 @@
+"""Zero-copy reads of an F-curve's keys, straight from Blender's key array, for live propagation's change checks.
+
+``keyframe_points.foreach_get("co")`` costs about 37 ns a key (3.7 ms for one curve of 100,000 keys, so about
+110 ms to read the 30 weight curves of a 100k-frame take on every update), because RNA copies each key's
+``co`` one by one. A curve's keys are one C array of ``BezTriple`` structs, and ``keyframe_points[0].as_pointer()``
+is its address: a numpy view of that memory compares all of a curve's keys with a cached copy in about 2.5 ns
+a key, without copying them. Measured on bpy 5.0.1 (one curve of 100,000 keys): ``foreach_get`` of ``co``
+3.7 ms, of ``select_control_point`` 3.6 ms, of ``interpolation`` 0.38 ms (no values in it), this view's
+(frame, value) comparison 0.27 ms.
+
+Reads only, never writes: every change to keys goes through RNA (``foreach_set``, per-key properties), so
+Blender's undo, handle updates and depsgraph tags see it. A view is valid only until the curve changes: callers
+copy what they keep and take a new view on every update.
+
+**Safety.** The layout (``BEZT``: three handle/key points, interpolation, handle types, easing, the easing
+parameters; 72 bytes) has been Blender's since 2.8 and is the same in 4.2 and 5.x. It is checked, not trusted:
+the first view of a session is compared field by field with ``foreach_get`` of the same curve, and every view
+checks the stride between two keys' addresses; any mismatch turns the views off for the session (:func:`records`
+returns None and the callers read through ``foreach_get``, as before).
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+BEZT = np.dtype({
+    "names": ["handle_left", "co", "handle_right", "interpolation", "handle_left_type", "handle_right_type",
+              "easing", "back", "amplitude", "period", "co_bits"],
+    "formats": [("<f4", 2), ("<f4", 2), ("<f4", 2), "u1", "u1", "u1", "u1", "<f4", "<f4", "<f4", "<u8"],
+    # vec[0] (left handle), vec[1] (the key), vec[2] (right handle) are 3 floats each (x, y, z unused); then
+    # tilt, weight, radius, ipo, h1, h2, f1-f3 (selection), hide, easing, back, amplitude, period.
+    "offsets": [0, 12, 24, 48, 49, 50, 55, 56, 60, 64, 12],
+    "itemsize": 72})
+
+_verified: bool | None = None          # None: not checked yet this session
+
+
+def records(fcurve) -> np.ndarray | None:
+    """A read-only structured view (``BEZT``) of ``fcurve``'s keys in Blender's memory, or None when views are
+    off (layout check failed). ``co_bits`` holds a key's (frame, value) as one uint64: the same bits as a
+    ``foreach_get("co")`` float32 buffer viewed as uint64. Valid until the curve next changes."""
+    global _verified
+    if _verified is False:
+        return None
+    points = fcurve.keyframe_points
+    count = len(points)
+    if count == 0:
+        return np.zeros(0, BEZT)
+    if count > 1 and points[1].as_pointer() - points[0].as_pointer() != BEZT.itemsize:
+        _verified = False
+        return None
+    memory = (ctypes.c_char * (count * BEZT.itemsize)).from_address(points[0].as_pointer())
+    view = np.frombuffer(memory, BEZT)
+    view.flags.writeable = False
+    if _verified is None:
+        _verified = _matches_rna(fcurve, view)
+        if not _verified:
+            return None
+    return view
+
+
+def _matches_rna(fcurve, view: np.ndarray) -> bool:
+    """Whether ``view`` holds exactly what RNA reports for the same keys (the layout check, once a session)."""
+    points = fcurve.keyframe_points
+    count = len(points)
+    for name, field, dtype, width in (("co", "co", np.float32, 2), ("handle_left", "handle_left", np.float32, 2),
+                                      ("handle_right", "handle_right", np.float32, 2),
+                                      ("interpolation", "interpolation", np.uint8, 1),
+                                      ("handle_left_type", "handle_left_type", np.uint8, 1),
+                                      ("handle_right_type", "handle_right_type", np.uint8, 1),
+                                      ("easing", "easing", np.uint8, 1)):
+        buffer = np.empty(count * width, dtype)
+        points.foreach_get(name, buffer)
+        if not np.array_equal(buffer, np.ascontiguousarray(view[field]).ravel()):
+            return False
+    co = np.empty(2 * count, np.float32)
+    points.foreach_get("co", co)
+    return bool(np.array_equal(co.view(np.uint64), view["co_bits"]))
+
+
+def key_shape(view: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(co (N, 2) float64, interpolation codes (N,), handles (N, 4) float64: right xy, left xy)`` copied out of
+    a :func:`records` view: the same as ``blend_data.read_key_shape`` gives, everything a curve's values depend
+    on (easing segments aside, which Blender evaluates itself)."""
+    co = view["co"].astype(np.float64)
+    handles = np.hstack([view["handle_right"].astype(np.float64), view["handle_left"].astype(np.float64)])
+    return co, view["interpolation"].copy(), handles
+
+
+def sample_shape(fcurve, shape, frames) -> np.ndarray:
+    """Values at ``frames`` of ``fcurve`` whose keys are ``shape`` (as :func:`key_shape` gives it, read this
+    update): :func:`core.curves.evaluate_keys`, with Blender evaluating the frames of easing segments."""
+    from ..core import curves
+
+    frames = np.asarray(frames, dtype=np.float64).ravel()
+    co, codes, handles = shape
+    if co.shape[0] == 0:
+        return np.full(frames.shape, np.nan)
+    out, blender_only = curves.evaluate_keys(frames, co[:, 0], co[:, 1], codes,
+                                             handles=lambda: (handles[:, :2], handles[:, 2:]))
+    for i in np.flatnonzero(blender_only):
+        out[i] = fcurve.evaluate(float(frames[i]))
+    return out
+
+
+_FREE, _BEZIER = "FREE", "BEZIER"
+
+
+def splice_control_keys(fcurve, old_shape, key_frames, key_values, handle_left, handle_right) -> int:
+    """Make ``fcurve`` (whose keys are ``old_shape``, :func:`key_shape`) hold the keys ``(key_frames,
+    key_values)`` with handles ``handle_left`` / ``handle_right`` ((N, 2) each, for the new keys), writing only
+    what differs, through RNA, key by key: keys on frames no longer keyed are removed, new ones inserted (BEZIER,
+    FREE handles, unselected), and a kept key whose handles change (the keys next to a rewritten span) gets the
+    new handles with FREE types. Every other key keeps all it had: its interpolation (a CONSTANT hold stays
+    CONSTANT), handle types, easing, selection. Returns the number of keys written."""
+    old_co = np.asarray(old_shape[0], np.float64).astype(np.float32)
+    new_co = np.column_stack([key_frames, key_values]).astype(np.float32)
+    new_left = np.asarray(handle_left, np.float64).astype(np.float32)
+    new_right = np.asarray(handle_right, np.float64).astype(np.float32)
+    old_right = np.asarray(old_shape[2][:, :2]).astype(np.float32)
+    old_left = np.asarray(old_shape[2][:, 2:]).astype(np.float32)
+    in_new = np.isin(old_co[:, 0], new_co[:, 0])
+    points = fcurve.keyframe_points
+    for index in np.flatnonzero(~in_new)[::-1].tolist():
+        points.remove(points[index], fast=True)
+    kept_old = np.flatnonzero(in_new)
+    is_old = np.isin(new_co[:, 0], old_co[:, 0])
+    for frame, value in new_co[~is_old].tolist():
+        points.insert(frame, value, options={'FAST'})
+    if len(points) != len(new_co):
+        raise ValueError(f"splice_control_keys: the curve holds {len(points)} keys, expected {len(new_co)}")
+    # The old index of each new key (-1: inserted); both lists are sorted by frame.
+    old_index = np.full(len(new_co), -1)
+    old_index[np.flatnonzero(is_old)] = kept_old
+    has_old = old_index >= 0
+    source = np.where(has_old, old_index, 0)
+    rewritten = ~has_old | (old_co[source, 1] != new_co[:, 1])
+    # Only around what changed: the rewritten keys and where keys were removed, one key either side.
+    around = np.concatenate([np.flatnonzero(rewritten),
+                             np.searchsorted(new_co[:, 0], old_co[~in_new, 0]) - 1,
+                             np.searchsorted(new_co[:, 0], old_co[~in_new, 0])])
+    if around.size == 0:
+        return 0
+    low, high = max(int(around.min()) - 1, 0), min(int(around.max()) + 1, len(new_co) - 1)
+    window = np.arange(low, high + 1)
+    differs = rewritten[window] | (old_left[source[window]] != new_left[window]).any(axis=1) | \
+        (old_right[source[window]] != new_right[window]).any(axis=1)
+    written = 0
+    for j in window[differs].tolist():
+        point = points[j]
+        if rewritten[j]:
+            point.co = (float(new_co[j, 0]), float(new_co[j, 1]))
+            point.interpolation = _BEZIER
+            point.select_control_point = point.select_left_handle = point.select_right_handle = False
+        point.handle_left_type = point.handle_right_type = _FREE
+        point.handle_left = (float(new_left[j, 0]), float(new_left[j, 1]))
+        point.handle_right = (float(new_right[j, 0]), float(new_right[j, 1]))
+        written += 1
+    return written
+
+
+def set_handles(fcurve, indices, handle_left, handle_right) -> None:
+    """Give keys ``indices`` of ``fcurve`` FREE handles at ``handle_left`` / ``handle_right`` ((n, 2) each),
+    key by key through RNA (for the few keys a move affects)."""
+    points = fcurve.keyframe_points
+    for index, left, right in zip(np.asarray(indices).tolist(), np.asarray(handle_left, np.float64).tolist(),
+                                  np.asarray(handle_right, np.float64).tolist(), strict=True):
+        point = points[index]
+        point.handle_left_type = point.handle_right_type = _FREE
+        point.handle_left = left
+        point.handle_right = right
