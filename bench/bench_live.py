@@ -9,8 +9,11 @@ the edited rows, set only the changed keys, update the snapshot rows. Beside eac
 * ``bare foreach_get``: reading the 30 curves' ``co`` into preallocated buffers and nothing else (the floor);
 * ``bare core propagate``: ``model.propagate`` of the same edited frames alone.
 
-Targets (issue 13): one-key edit 10k frames <= 10 ms, 100k <= 100 ms; an unrelated depsgraph update (another
-object moved) <= 0.5 ms of handler time; a 30-key edit on 10k frames <= 12 ms. Rows over target say so.
+Targets (issue 21): a one-key edit of per-frame keys, 10k and 100k frames, <= 1.3x Blender's own update of the
+same edit with live off (measured in the same run); a 30-key edit on 10k frames <= 12 ms; an unrelated depsgraph
+update (another object moved) <= 0.5 ms of handler time; one control key moved on fitted (Catmull-Rom) curves
+<= 16 ms at 10k frames and <= 40 ms at 100k, and the 100k case <= 2x the 10k case (the cost follows the edit,
+not the take). Rows over target say so.
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def main():
     live = sys.modules[f"{addon}.operators.live"]
     modules = (core, take_data, model_ops, blend_data, schema)
     rows = []
-    cases = [("one-key edit", 10_000, 1, 10e-3), ("one-key edit", 100_000, 1, 100e-3),
+    cases = [("one-key edit", 10_000, 1, None), ("one-key edit", 100_000, 1, None),
              ("30-key edit", 10_000, 30, 12e-3)]
     for label, n_frames, n_keys, target in cases:
         obj, model, key, values = _setup(bpy, modules, n_frames)
@@ -114,26 +117,37 @@ def main():
         after[:, 0] += 0.25 * sigma[0]
         model.propagate(before, after)
         bare_propagate = best_time(lambda b=before, a=after, m=model: m.propagate(b, a), repeat=7, number=5)
-        over = " OVER TARGET" if ours > target else ""
-        name = f"live: {label}, {n_frames:,} frames, end to end (target <= {target * 1e3:.0f} ms)"
-        rows.append(Row(name, ours, bare_read, "s",
-                        note=f"baseline: bare foreach_get of the 30 curves; bare core propagate of the "
-                             f"{n_keys} frame(s) {bare_propagate * 1e3:.2f} ms; our handler alone "
-                             f"{min(handler) * 1e3:.1f} ms; Blender's own update of the edit with live off "
-                             f"{blender_only * 1e3:.1f} ms{over}"))
+        if target is None:            # a ratio to Blender's own update of the same edit
+            over = " **OVER TARGET**" if ours > 1.3 * blender_only else ""
+            name = f"live: {label}, {n_frames:,} frames, end to end (target <= 1.3x Blender's own update)"
+        else:
+            over = " **OVER TARGET**" if ours > target else ""
+            name = f"live: {label}, {n_frames:,} frames, end to end (target <= {target * 1e3:.0f} ms)"
+        rows.append(Row(name, ours, blender_only, "s",
+                        note=f"baseline: Blender's own update of the edit with live off; bare foreach_get of the "
+                             f"30 curves {bare_read * 1e3:.1f} ms; bare core propagate of the {n_keys} frame(s) "
+                             f"{bare_propagate * 1e3:.2f} ms; our handler alone {min(handler) * 1e3:.1f} ms{over}"))
         if n_frames == 10_000 and n_keys == 1:
             rows.append(_unrelated_update_row(bpy, live, scene, bare_read))
         if n_keys == 1:
             rows.append(_slider_drag_row(bpy, live, scene, key, model, n_frames, bare_read))
         live.stop_live(scene)
-    rows.append(fitted_curves_row(bpy, modules, live, 10_000))
+    fitted = {n_frames: fitted_curves_rows(bpy, modules, live, n_frames, target)
+              for n_frames, target in ((10_000, 16e-3), (100_000, 40e-3))}
+    for ours_row, blender_row in fitted.values():
+        rows += [ours_row, blender_row]
+    ratio = fitted[100_000][0].ours / fitted[10_000][0].ours
+    rows.append(Row("live: one control key moved, fitted curves, 100k vs 10k frames (target <= 2x)",
+                    fitted[100_000][0].ours, fitted[10_000][0].ours, "s",
+                    note=f"the cost follows the edit, not the take{' **OVER TARGET**' if ratio > 2 else ''}"))
     print_table("Live propagation (headless Blender)", rows)
 
 
-def fitted_curves_row(bpy, modules, live, n_frames: int) -> Row:
-    """One control key moved on fitted (Catmull-Rom) curves: live mode recomputes the moved key's handles,
-    propagates the frames the spline changed on, and writes each free region back as control keys (a refit of
-    the span). Baseline: the same edit on one key per frame (the rows above), measured here again."""
+def fitted_curves_rows(bpy, modules, live, n_frames: int, target: float) -> tuple[Row, Row]:
+    """One control key moved on fitted (Catmull-Rom) curves, as the Graph Editor moves it (its FREE handles with
+    it): live mode gives it and its neighbours Catmull-Rom handles, propagates the frames the spline changed on,
+    and refits each free region's curves on that span as control keys. Baseline: Blender's own update of the
+    same move with live off. Second row: that baseline, against a one-key edit of one key per frame (live on)."""
     _core, _take_data, model_ops, blend_data, _schema = modules
     obj, model, key, _values = _setup(bpy, modules, n_frames)
     scene = bpy.context.scene
@@ -162,16 +176,22 @@ def fitted_curves_row(bpy, modules, live, n_frames: int) -> Row:
         sign[0] = -sign[0]
         bpy.context.view_layer.update()
 
+    blender_only = best_time(move_key, repeat=5)             # live off: Blender's own cost of the move
     bpy.ops.orthoface.live_propagation()
     bpy.context.view_layer.update()
-    ours = best_time(move_key, repeat=5)
+    ours = best_time(move_key, repeat=7)
     assert "Propagated edits of" in live.last_live_message, live.last_live_message
     keys = sum(len(blend_data.find_fcurve(key, blend_data.shape_key_data_path(n)).keyframe_points)
                for n in model.names)
     live.stop_live(scene)
-    return Row(f"live: one control key moved, fitted curves, {n_frames:,} frames, end to end", ours, dense, "s",
-               note=f"handles fixed, the changed frames propagated, free regions refitted as control keys "
-                    f"({keys:,} keys after; fit {fit_seconds:.1f} s); baseline: a one-key edit of one key per frame")
+    over = " **OVER TARGET**" if ours > target else ""
+    return (Row(f"live: one control key moved, fitted curves, {n_frames:,} frames, end to end "
+                f"(target <= {target * 1e3:.0f} ms)", ours, blender_only, "s",
+                note=f"handles fixed, the changed frames propagated, free regions refitted on that span "
+                     f"({keys:,} keys after; Fit Curves {fit_seconds:.1f} s); baseline: Blender's own update of the "
+                     f"move with live off{over}"),
+            Row(f"live: one control key moved, fitted curves, {n_frames:,} frames, Blender's own update (live off)",
+                blender_only, dense, "s", note="baseline: a one-key edit of per-frame keys, live on"))
 
 
 def _slider_drag_row(bpy, live, scene, key, model, n_frames, bare_read) -> Row:

@@ -814,6 +814,12 @@ def _refit_window(frames, target, curves, start, end, metric, tolerance, paramet
             # ... the curve as it is: the window's keys, those in the span too.
             column[outside] = _evaluate(x[w], y[w], grid[outside], parameterisation)
         values[:, c] = column
+        # The span starts from its old key frames, keyed on the new values (a propagated change is smooth, so
+        # few keys need adding; the greedy inserts them).
+        seed = ~k & w & np.isin(x, grid)
+        index = np.searchsorted(grid, x[seed])
+        keyed[c, index] = True
+        key_values[index, c] = values[index, c]
     if open_low:
         keyed[:, 0] = True
     if open_high:

@@ -98,6 +98,11 @@ def sample_shape(fcurve, shape, frames) -> np.ndarray:
     co, codes, handles = shape
     if co.shape[0] == 0:
         return np.full(frames.shape, np.nan)
+    if frames.size and co.shape[0] > 4:
+        # Only the keys around the frames asked (keys are sorted): O(frames), not O(keys).
+        first = max(int(np.searchsorted(co[:, 0], frames.min(), side="right")) - 2, 0)
+        last = min(int(np.searchsorted(co[:, 0], frames.max(), side="left")) + 2, co.shape[0])
+        co, codes, handles = co[first:last], codes[first:last], handles[first:last]
     out, blender_only = curves.evaluate_keys(frames, co[:, 0], co[:, 1], codes,
                                              handles=lambda: (handles[:, :2], handles[:, 2:]))
     for i in np.flatnonzero(blender_only):

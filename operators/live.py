@@ -7,9 +7,11 @@ frames only, with the model's locks, method, strength and edit falloff, and writ
 change: the animator's own keys on the edited regions are never rewritten, locked regions never touched.
 
 **Live propagation** (``orthoface.live_propagation``). In the UI, ``invoke`` runs a modal operator: the header
-reads "Live propagation: on — Esc to stop"; Esc, right-click, the panel toggle (drawn depressed while on) or a
-second call stop it. ``execute`` toggles the same mode for scripts and headless Blender (no modal there). The
-work is plain functions that the ``depsgraph_update_post`` handler calls (:func:`live_update`):
+reads "Live propagation: on — Esc to stop" (set only when its text changes); Esc (unless it cancels another
+modal tool, see :func:`esc_stops_live`), the panel toggle (drawn depressed while on) or a second call stop it;
+every other event, right-click included, passes through. ``execute`` toggles the same mode for scripts and
+headless Blender (no modal there). The work is plain functions that the ``depsgraph_update_post`` handler
+calls (:func:`live_update`):
 
 * *Incremental path*: each model keeps a :class:`LiveState` in memory: the snapshot and the curves' values per
   frame, and each per-frame curve's key buffer. An update reads the 30 curves' keys into preallocated buffers
@@ -849,7 +851,7 @@ def file_loaded() -> None:
 
 class ORTHOFACE_OT_live_propagation(OrthoFaceOperator, bpy.types.Operator):
     """Propagate edits as you make them: drag a slider or edit the weight curves and the rest of the face
-    follows (locked regions never move). Esc, right-click or this button again stops it"""
+    follows (locked regions never move). Esc or this button again stops it"""
     bl_idname = "orthoface.live_propagation"
     bl_label = "Live Propagation"
     bl_options = {'REGISTER'}            # a mode switch: changes no data, nothing to undo
@@ -876,14 +878,22 @@ class ORTHOFACE_OT_live_propagation(OrthoFaceOperator, bpy.types.Operator):
         start_live(scene)
         self._generation = _generation
         self._area = context.area
-        self._area.header_text_set(header_text(scene))
+        self._header = None
+        self._set_header(header_text(scene))
         context.window_manager.modal_handler_add(self)
         return {'RUNNING_MODAL'}
 
-    def _finish(self, context):
+    def _set_header(self, text: str | None) -> None:
+        """Set the header text only when it changes (the modal sees every mouse move)."""
+        if text == self._header:
+            return
         with contextlib.suppress(ReferenceError):     # the area was closed meanwhile
-            self._area.header_text_set(None)
-        for area in getattr(context.screen, "areas", ()):
+            self._area.header_text_set(text)
+        self._header = text
+
+    def _finish(self, context):
+        self._set_header(None)
+        for area in getattr(context.screen, "areas", ()) or ():
             area.tag_redraw()
 
     def modal(self, context, event):
@@ -891,14 +901,29 @@ class ORTHOFACE_OT_live_propagation(OrthoFaceOperator, bpy.types.Operator):
         if self._generation != _generation or not is_live(scene):
             self._finish(context)                # stopped elsewhere: panel toggle, second call, file load
             return {'CANCELLED'}
-        if event.type in {'ESC', 'RIGHTMOUSE'} and event.value == 'PRESS':
+        if esc_stops_live(event, _other_modal_running(context, self)):
             stop_live(scene)
             self._finish(context)
             self.report({'INFO'}, "Live propagation off")
             return {'CANCELLED'}
-        with contextlib.suppress(ReferenceError):
-            self._area.header_text_set(header_text(scene))
-        return {'PASS_THROUGH'}
+        self._set_header(header_text(scene))
+        return {'PASS_THROUGH'}                  # every event, right-click included, goes on to Blender
+
+
+def esc_stops_live(event, other_modal: bool) -> bool:
+    """Whether ``event`` stops live mode: an Esc press, unless another modal operator is running in the window
+    (a transform after G, a box select: that Esc cancels it). Blender hands events to the newest modal handler
+    first, and a transform takes its Esc, so this only guards the rest. Right-click never stops it: it opens
+    Blender's context menus (Insert Keyframe on a slider, the Graph Editor's key menu)."""
+    return event.type == 'ESC' and event.value == 'PRESS' and not other_modal
+
+
+def _other_modal_running(context, operator) -> bool:
+    window = getattr(context, "window", None)
+    running = getattr(window, "modal_operators", None) or ()
+    # A running operator's bl_idname may read either way ("orthoface.x" or "ORTHOFACE_OT_x").
+    own = {operator.bl_idname, type(operator).__name__}
+    return any(getattr(other, "bl_idname", "") not in own for other in running)
 
 
 class ORTHOFACE_OT_resolve_refused_edit(OrthoFaceOperator, ModelProperty, bpy.types.Operator):

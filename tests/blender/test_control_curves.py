@@ -539,3 +539,53 @@ def test_an_edit_of_dense_curves_propagates_into_a_fitted_region_as_control_keys
             np.testing.assert_array_equal(after_keys[name][0], frames)   # one key per frame, as they were
     again = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert again.finished and "No edits" in again.messages("INFO")[-1], again
+
+
+def _key_attributes(fcurve):
+    points = fcurve.keyframe_points
+    return {name: [getattr(point, name) for point in points]
+            for name in ("interpolation", "handle_left_type", "handle_right_type", "easing")}
+
+
+def test_a_constant_hold_stays_constant_when_an_edit_elsewhere_propagates(projected, run_op, model_ops, blend_data,
+                                                                          curves_ops, live_ops):
+    """Issue 23: after Fit, a CONSTANT hold on lower_lip.1, then a jaw key moved live: lower_lip.1 is refitted only
+    on the span the jaw's edit reached; every key of it outside that span keeps its interpolation (the hold
+    stays CONSTANT), handle types, handles and value."""
+    _, obj = projected
+    model = model_ops.get_model(obj)
+    frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    lip = _fcurve(blend_data, obj, "lower_lip.1")
+    hold = 2
+    lip.keyframe_points[hold].interpolation = 'CONSTANT'
+    assert run_op(bpy.ops.orthoface.propagate_edits, model=obj.name).finished        # the hold is an edit too
+    before = _key_attributes(lip)
+    before_keys = blend_data.read_fcurve_keys(lip)
+    before_handles = blend_data.read_fcurve_handles(lip)
+    assert run_op(bpy.ops.orthoface.live_propagation).finished
+    try:
+        jaw = model.names[model.region_components["jaw"][0]]
+        _, jaw_frames = _move_control_key(blend_data, obj, jaw, 0.8)
+        bpy.context.view_layer.update()
+        assert "lower_lip" in live_ops.last_live_message, live_ops.last_live_message
+    finally:
+        live_ops.stop_live(bpy.context.scene)
+    after = _key_attributes(lip)
+    after_keys = blend_data.read_fcurve_keys(lip)
+    after_handles = blend_data.read_fcurve_handles(lip)
+    assert after["interpolation"][hold] == 'CONSTANT'
+    old_at = dict(zip(*before_keys, strict=True))
+    changed = np.array([old_at.get(frame) != value for frame, value in zip(*after_keys, strict=True)])
+    assert changed.any()                                                   # the span was refitted
+    first, last = np.flatnonzero(changed)[[0, -1]]
+    # Keys before the span's first new key minus one (the join key's handles change) are as they were, and so
+    # are those after its last new key plus one.
+    for j in [*range(0, first - 1), *range(last + 2, after_keys[0].size)]:
+        i = int(np.flatnonzero(before_keys[0] == after_keys[0][j])[0])
+        assert after_keys[1][j] == before_keys[1][i]
+        for name in before:
+            assert after[name][j] == before[name][i], (name, j)
+        for side in (0, 1):
+            np.testing.assert_array_equal(after_handles[side][j], before_handles[side][i])
+    assert frames.size > 0

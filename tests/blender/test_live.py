@@ -644,3 +644,89 @@ def test_panels_show_live_state_refusals_naturalness_and_backups(live, projected
     assert run_op(bpy.ops.orthoface.project_take, take=take.name, model=obj.name).finished
     output = draw("VIEW3D_PT_orthoface_output")
     assert ("operator", "orthoface.restore_weights_backup") in output
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The modal operator (issue 21): called with synthetic events, as Blender's event loop would call it
+
+class _Area:
+    """Records what the modal sets as header text (an area of a window; headless Blender has none)."""
+
+    def __init__(self):
+        self.texts = []
+
+    def header_text_set(self, text):
+        self.texts.append(text)
+
+
+def _modal(live, operator_class, events, window=None):
+    """Run the modal's ``invoke`` bookkeeping and then ``modal`` on ``events`` ((type, value) pairs) with a plain
+    object for ``self``; returns (the results, the header texts set)."""
+    from types import SimpleNamespace
+    area = _Area()
+    op = SimpleNamespace(_generation=live._generation, _area=area, _header=None, bl_idname=operator_class.bl_idname,
+                         report=lambda *args: None)
+    for name in ("_set_header", "_finish"):
+        setattr(op, name, getattr(operator_class, name).__get__(op))
+    context = SimpleNamespace(scene=bpy.context.scene, screen=None, window=window)
+    op._set_header(live.header_text(bpy.context.scene))
+    results = [operator_class.modal(op, context, SimpleNamespace(type=kind, value=value)) for kind, value in events]
+    return results, area.texts
+
+
+def test_the_modal_passes_right_click_through_and_stops_on_esc(live, projected):
+    operator_class = bpy.types.ORTHOFACE_OT_live_propagation
+    moves = [("MOUSEMOVE", 'NOTHING')] * 5
+    results, texts = _modal(live, operator_class, moves + [("RIGHTMOUSE", 'PRESS'), ("RIGHTMOUSE", 'RELEASE')]
+                            + moves + [("ESC", 'RELEASE')])
+    assert results == [{'PASS_THROUGH'}] * len(results)
+    assert live.is_live(bpy.context.scene)                               # right-click never stops it
+    assert texts == [live.HEADER_ON]                                      # set once: its text never changed
+    results, texts = _modal(live, operator_class, [("MOUSEMOVE", 'NOTHING'), ("ESC", 'PRESS')])
+    assert results == [{'PASS_THROUGH'}, {'CANCELLED'}]
+    assert not live.is_live(bpy.context.scene) and texts == [live.HEADER_ON, None]
+
+
+def test_an_esc_that_cancels_another_modal_tool_does_not_stop_live_mode(live, projected):
+    from types import SimpleNamespace
+    window = SimpleNamespace(modal_operators=[SimpleNamespace(bl_idname="TRANSFORM_OT_translate")])
+    results, _ = _modal(live, bpy.types.ORTHOFACE_OT_live_propagation, [("ESC", 'PRESS')], window=window)
+    assert results == [{'PASS_THROUGH'}] and live.is_live(bpy.context.scene)
+
+
+def test_the_header_follows_a_refusal_and_is_set_only_when_it_changes(live, projected, blend_data):
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    operator_class = bpy.types.ORTHOFACE_OT_live_propagation
+    from types import SimpleNamespace
+    area = _Area()
+    op = SimpleNamespace(_generation=live._generation, _area=area, _header=None, bl_idname=operator_class.bl_idname,
+                         report=lambda *args: None)
+    op._set_header = operator_class._set_header.__get__(op)
+    op._finish = operator_class._finish.__get__(op)
+    context = SimpleNamespace(scene=bpy.context.scene, screen=None, window=None)
+    move = SimpleNamespace(type="MOUSEMOVE", value='NOTHING')
+    operator_class.modal(op, context, move)
+    obj.orthoface.lock_jaw = True
+    _edit(obj, blend_data, model, "jaw", FRAMES[10:12], 1.0)
+    _update()
+    for _ in range(3):
+        operator_class.modal(op, context, move)
+    assert len(area.texts) == 2 and "refused" in area.texts[-1]
+
+
+def test_an_edit_made_by_a_script_is_found_and_propagated(live, projected, blend_data):
+    """Keys set through RNA with nothing selected (as a script does): found on the update they cause."""
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    name = model.names[model.region_components["jaw"][0]]
+    fcurve = _fcurve(obj, blend_data, name)
+    for point in fcurve.keyframe_points:
+        point.select_control_point = False
+    before = _curves(obj, blend_data, model.names)
+    fcurve.keyframe_points[30].co.y += 0.9
+    _update()
+    assert "Propagated edits of jaw over 1 frame(s)" in live.last_live_message, live.last_live_message
+    after = _curves(obj, blend_data, model.names)
+    moved = np.flatnonzero((after != before).any(axis=1))
+    np.testing.assert_array_equal(moved, [30])

@@ -394,3 +394,51 @@ def test_fit_always_ends_and_meets_the_tolerance_or_says_why_not(seed, exponent)
     if not fit.within_tolerance:
         rounding = np.abs(values).max() * 2.0 ** -24 * np.linalg.norm(metric, axis=2).max()
         assert rounding > 0.5 / 100
+
+
+@pytest.mark.parametrize("span", [(200.0, 260.0), (400.0, 403.0), (0.0, 40.0), (680.0, 719.0), (300.0, 600.0)])
+def test_refit_span_on_its_window_gives_the_whole_take_refit(demo, span):
+    """The local refit (a window of kept keys either side, widened while keys reach its edge) inserts exactly the
+    keys the whole-take refit does; keys outside the span stay bit-identical; the curves are within the tolerance
+    of the target everywhere and C1 at the joins."""
+    model, values = demo
+    frames = np.arange(values.shape[0], dtype=float)
+    start, end = span
+    for region in ("jaw", "lower_lip", "forehead"):
+        comps, metric = _metric(model, region)
+        fit = cr.fit_region(frames, values[:, comps], metric, 0.5)
+        curves = [cr.ControlCurve(c.key_frames, c.key_values.astype(np.float32).astype(float)) for c in fit.curves]
+        current = np.column_stack([cr.evaluate(c.key_frames, c.key_values, frames) for c in curves])
+        target = current.copy()
+        inside = (frames >= start) & (frames <= end)
+        target[inside] += 0.6 * np.sin(np.linspace(0, np.pi, inside.sum()))[:, None]
+        local = cr.refit_span(frames, target, curves, start, end, metric, 0.5)
+        whole = cr.refit_span(frames, target, curves, start, end, metric, 0.5, margin=10 ** 9)
+        for old, new, reference in zip(curves, local.curves, whole.curves, strict=True):
+            np.testing.assert_array_equal(new.key_frames, reference.key_frames)
+            np.testing.assert_array_equal(new.key_values, reference.key_values)
+            outside = (old.key_frames < start) | (old.key_frames > end)
+            kept = np.isin(new.key_frames, old.key_frames[outside])
+            np.testing.assert_array_equal(new.key_frames[kept], old.key_frames[outside])
+            np.testing.assert_array_equal(new.key_values[kept], old.key_values[outside])
+            # C1 at every key, the joins included: the Bezier handles are collinear with their key.
+            left, right = cr.bezier_handles(new.key_frames, new.key_values)
+            slope_in = (new.key_values - left[:, 1]) / (new.key_frames - left[:, 0])
+            slope_out = (right[:, 1] - new.key_values) / (right[:, 0] - new.key_frames)
+            np.testing.assert_allclose(slope_in, slope_out, rtol=1e-9, atol=1e-12)
+        fitted = np.column_stack([cr.evaluate(c.key_frames, c.key_values.astype(np.float32), frames)
+                                  for c in local.curves])
+        assert cr.marker_error(fitted - target, metric).max() <= 0.5 * (1 + 1e-9)
+        assert local.max_error <= 0.5 * (1 + 1e-9)
+
+
+def test_handles_to_fix_between_is_handles_to_fix_near_the_changed_keys():
+    x, y = _random_keys(7, n=30)
+    left, right = cr.bezier_handles(x, y)
+    moved = y.copy()
+    moved[12] += 0.7
+    indices, new_left, new_right = cr.handles_to_fix_between(x, moved, left, right, 12, 12)
+    everywhere = cr.handles_to_fix(x, moved, left, right)
+    np.testing.assert_array_equal(indices, everywhere[0])
+    np.testing.assert_allclose(new_left, everywhere[1][indices])
+    np.testing.assert_allclose(new_right, everywhere[2][indices])
