@@ -686,16 +686,17 @@ def stored_array_entry(id_data, key: str, name: str):
 
 
 def update_stored_rows(id_data, key: str, name: str, rows: np.ndarray, values: np.ndarray) -> bool:
-    """Overwrite rows ``rows`` of the (F, K) float array ``name`` stored under ``id_data[key]``, in place (slice
-    assignments on the ID-property array: O(rows), not O(F)). Returns False (nothing written) when the stored
-    entry is missing or not a float array of that width."""
+    """Overwrite rows ``rows`` of the (F, K) float or bool array ``name`` stored under ``id_data[key]``, in place
+    (slice assignments on the ID-property array: O(rows), not O(F)). Returns False (nothing written) when the
+    stored entry is missing or not a float or bool array of that width."""
     group = id_data.get(key)
     if group is None or name not in group:
         return False
     entry = group[name]
     shape = [int(d) for d in str(entry["shape"]).split(",") if d != ""]
-    values = np.asarray(values, dtype=np.float64)
-    if str(entry["kind"]) != "f" or len(shape) != 2 or values.ndim != 2 or values.shape[1] != shape[1]:
+    kind = str(entry["kind"])
+    values = np.asarray(values, dtype=np.float64 if kind == "f" else np.int32)
+    if kind not in ("f", "b") or len(shape) != 2 or values.ndim != 2 or values.shape[1] != shape[1]:
         return False
     data, width = entry["data"], shape[1]
     for row, value in zip(np.asarray(rows, dtype=np.int64).tolist(), values, strict=True):

@@ -108,6 +108,8 @@ class LiveState:
     sparse: list                 # per component: (co, codes, handles) of a control-key curve, else None
     bezier: np.ndarray           # (K,) a dense curve with Bézier keys (handles recalculated after a write)
     block_index: np.ndarray      # (K,) index of each component's key block in key.key_blocks
+    animator_edits: np.ndarray | None = None   # (F, K) weights the animator changed (read when first needed)
+    animator_edits_stored: bool = True         # whether the stored record matches it row for row
 
 
 _states: dict[int, LiveState] = {}
@@ -569,7 +571,7 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     _refuse_undisplayable(obj, model, state, live)
     written_rows = live.rows
     if live.written.any() or drag is not None:
-        _record_animator_edits(obj, state.frames, live_edits.changed_values(state.snapshot, state.current))
+        _record_animator_edits(obj, state, live.rows if drag is None else np.union1d(live.rows, [drag[0]]))
         written_rows = _write(obj, model, key, state, live, drag)
         obj[schema.EDITED_KEY] = True
     if live.rows.size or drag is not None:
@@ -613,18 +615,28 @@ def _refuse_undisplayable(obj, model, state: LiveState, live: live_edits.LiveEdi
 PROPAGATION_LISTENERS: list = []
 
 
-def _record_animator_edits(obj, frames, changed) -> None:
-    """Remember which weights the animator changed (``changed`` (F, K) on ``frames``, before propagation moves the
-    others) and count the propagations: what the face comparison's "edit only" panel shows (operators/preview.py)."""
-    try:
-        stored = blend_data.load_arrays(obj, schema.ANIMATOR_EDITS_KEY)
-    except ValueError:                      # damaged: start the record afresh rather than refuse to propagate
-        stored = None
-    edited = np.asarray(changed, dtype=bool).copy()
-    if stored is not None and {"edited", "frames"} <= set(stored) and stored["edited"].shape == edited.shape \
-            and np.array_equal(stored["frames"], frames):
-        edited |= stored["edited"].astype(bool)
-    blend_data.store_arrays(obj, schema.ANIMATOR_EDITS_KEY, {"frames": np.asarray(frames), "edited": edited})
+def _record_animator_edits(obj, state: LiveState, rows: np.ndarray) -> None:
+    """Remember which weights the animator changed on ``rows`` (before propagation moves the others) and count the
+    propagations: what the face comparison's "edit only" panel shows (operators/preview.py). Kept in memory per
+    live state and written row by row into the stored record (O(rows)), whole only when that record is missing."""
+    if state.animator_edits is None:
+        try:
+            stored = blend_data.load_arrays(obj, schema.ANIMATOR_EDITS_KEY)
+        except ValueError:                  # damaged: start the record afresh rather than refuse to propagate
+            stored = None
+        shape = state.current.shape
+        fits = stored is not None and {"edited", "frames"} <= set(stored) and stored["edited"].shape == shape \
+            and np.array_equal(stored["frames"], state.frames)
+        state.animator_edits = stored["edited"].astype(bool) if fits else np.zeros(shape, bool)
+        if not fits:
+            state.animator_edits_stored = False
+    rows = np.asarray(rows, int)
+    state.animator_edits[rows] |= live_edits.changed_values(state.snapshot[rows], state.current[rows])
+    if not (state.animator_edits_stored and blend_data.update_stored_rows(
+            obj, schema.ANIMATOR_EDITS_KEY, "edited", rows, state.animator_edits[rows])):
+        blend_data.store_arrays(obj, schema.ANIMATOR_EDITS_KEY, {"frames": np.asarray(state.frames),
+                                                                 "edited": state.animator_edits})
+        state.animator_edits_stored = True
     obj[schema.PROPAGATION_COUNT_KEY] = int(obj.get(schema.PROPAGATION_COUNT_KEY, 0)) + 1
 
 
