@@ -38,6 +38,7 @@ from ..core import catmull_rom, storage
 from . import backups, blend_data, key_memory
 from . import model as model_ops
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, projected_model_poll
+from .progress import Progress
 
 PARAMETERISATION = catmull_rom.DEFAULT_PARAMETERISATION
 
@@ -173,13 +174,15 @@ def plan_fit(context, model_name: str, tolerance: float, regions: str = 'ALL') -
     if not np.isfinite(values).all():
         raise ModelError("Some shape-key curves have no value on some frames: run Project Take again")
     fits = {}
-    for region in chosen:
-        comps, metric = region_metric(model, region)
-        try:
-            fits[region] = catmull_rom.fit_region(frames, values[:, comps], metric, tolerance,
-                                                  parameterisation=PARAMETERISATION)
-        except ValueError as error:
-            raise ModelError(f"Cannot fit the {region} curves: {error}") from error
+    with Progress(context, "Fit Curves", len(chosen)) as progress:
+        for i, region in enumerate(chosen):
+            progress.step(i, region)
+            comps, metric = region_metric(model, region)
+            try:
+                fits[region] = catmull_rom.fit_region(frames, values[:, comps], metric, tolerance,
+                                                      parameterisation=PARAMETERISATION)
+            except ValueError as error:
+                raise ModelError(f"Cannot fit the {region} curves: {error}") from error
     dense = key_count(ctx.key, [model.names[c] for c in _columns(model, chosen)])
     return FitPlan(ctx, chosen, fits, dense)
 

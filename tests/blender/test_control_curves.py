@@ -589,3 +589,17 @@ def test_a_constant_hold_stays_constant_when_an_edit_elsewhere_propagates(projec
         for side in (0, 1):
             np.testing.assert_array_equal(after_handles[side][j], before_handles[side][i])
     assert frames.size > 0
+
+
+def test_fit_curves_reports_its_progress_per_region_in_the_background(projected, run_op, model_ops, capfd):
+    """In the background (the CLI, a farm) the steps go to stderr; in the UI the same steps drive the window
+    manager's progress indicator (operators/progress.py)."""
+    _, obj = projected
+    model = model_ops.get_model(obj)
+    assert bpy.app.background
+    capfd.readouterr()
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    err = capfd.readouterr().err
+    total = len(model.region_names)
+    assert f"orthoface: Fit Curves 1/{total}: {model.region_names[0]}" in err, err
+    assert f"orthoface: Fit Curves {total}/{total}: {model.region_names[-1]}" in err, err
