@@ -598,7 +598,7 @@ def test_fit_curves_reports_its_progress_per_region_in_the_background(projected,
     model = model_ops.get_model(obj)
     assert bpy.app.background
     capfd.readouterr()
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert bpy.ops.orthoface.fit_curves(model=obj.name, tolerance=0.5) == {'FINISHED'}
     err = capfd.readouterr().err
     total = len(model.region_names)
     assert f"orthoface: Fit Curves 1/{total}: {model.region_names[0]}" in err, err
