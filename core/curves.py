@@ -174,3 +174,59 @@ def gap_codes(valid, code: int = LINEAR) -> np.ndarray:
     if idx.size > 1:
         codes[:-1][np.diff(idx) > 1] = CONSTANT
     return codes
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Comparing and merging key sets
+
+def same_keys(old, new, in_old: slice, in_new: slice) -> np.ndarray:
+    """Per key, whether two key shapes ``(co (N, 2), codes (N,), handles (N, 4))`` agree exactly on the keys
+    ``in_old`` / ``in_new`` (slices of equal length): frame, value, interpolation and both handles."""
+    return ((old[0][in_old] == new[0][in_new]).all(axis=1) & (old[1][in_old] == new[1][in_new])
+            & (old[2][in_old] == new[2][in_new]).all(axis=1))
+
+
+def differing_keys(old, new) -> tuple[int, int]:
+    """``(first, last)``: the keys of key shape ``new`` from ``first`` to ``last`` differ from ``old`` (see
+    :func:`same_keys`), those before and after are identical. Keys only removed between ``first - 1`` and
+    ``first`` give ``last == first - 1``."""
+    n_old, n_new = len(old[0]), len(new[0])
+    n = min(n_old, n_new)
+    head = same_keys(old, new, slice(0, n), slice(0, n))
+    tail = same_keys(old, new, slice(n_old - n, None), slice(n_new - n, None))
+    first = int(np.argmin(head)) if not head.all() else n
+    same_tail = int(np.argmin(tail[::-1])) if not tail.all() else n
+    return first, max(n_new - 1 - same_tail, first - 1)
+
+
+def rewritten_span(old, new) -> tuple[float, float]:
+    """Frames ``(low, high)`` outside which a curve rewritten from key shape ``old`` to ``new`` (see
+    :func:`same_keys`; None: unknown) plays exactly as before: a segment depends only on its two keys (frame,
+    value, interpolation, handles), so the keys identical from either end bound the change. ``(0, 0)``: nothing
+    changed (an empty span); ``(-inf, inf)``: anything may have."""
+    if old is None or len(old[0]) == 0 or len(new[0]) == 0:
+        return -np.inf, np.inf
+    n = min(len(old[0]), len(new[0]))
+    head = same_keys(old, new, slice(0, n), slice(0, n))
+    tail = same_keys(old, new, slice(len(old[0]) - n, None), slice(len(new[0]) - n, None))
+    first = int(np.argmin(head)) if not head.all() else n        # keys [0, first) identical
+    last = int(np.argmin(tail[::-1])) if not tail.all() else n   # the last ``last`` keys identical
+    if first == n and last == n and len(old[0]) == len(new[0]):
+        return 0.0, 0.0
+    new_co = new[0]
+    low = new_co[first - 1, 0] if first >= 1 else -np.inf
+    high = new_co[len(new_co) - last, 0] if last >= 1 else np.inf
+    return float(low), float(high)
+
+
+def merge_keys(old_frames, old_values, old_codes, frames, values, codes, decimals: int = 4):
+    """Keys ``(frames, values, codes)`` merged into ``(old_frames, old_values, old_codes)``: a new key replaces an
+    old one on the same frame (frames compared to ``decimals`` places, as Blender matches key frames); the result
+    is sorted by frame (stable: on equal frames the old key comes first). Returns ``(frames, values, codes)``."""
+    keep = ~np.isin(np.round(np.asarray(old_frames, np.float64), decimals),
+                    np.round(np.asarray(frames, np.float64), decimals))
+    merged_frames = np.concatenate([np.asarray(old_frames, np.float64)[keep], np.asarray(frames, np.float64)])
+    merged_values = np.concatenate([np.asarray(old_values, np.float64)[keep], np.asarray(values, np.float64)])
+    merged_codes = np.concatenate([np.asarray(old_codes)[keep], np.asarray(codes)])
+    order = np.argsort(merged_frames, kind="stable")
+    return merged_frames[order], merged_values[order], merged_codes[order]

@@ -20,7 +20,8 @@ from .edits import EDIT_TOLERANCE, changed_values
 from .propagate import DEFAULT_METHOD
 
 __all__ = ["changed_values", "changed_keys", "candidate_rows", "falloff_weights", "falloff_edit", "LiveEdit",
-           "propagate_edits"]
+           "propagate_edits", "dragged_sliders", "locked_columns", "pending_refusals", "with_drag",
+           "naturalness_warning", "revert_edit"]
 
 
 def candidate_rows(snapshot: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -213,3 +214,94 @@ def propagate_edits(model, snapshot: np.ndarray, current: np.ndarray, locked=(),
     edited = _regions_of(model, edit.any(axis=0))
     moved = [r for r in _regions_of(model, written.any(axis=0)) if r not in edited]
     return LiveEdit(rows, values, written, new_snapshot, edited, moved, refused, int(is_edited.sum()))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Slider drags, refusals, the naturalness warning, reverting: the decisions live mode makes, without Blender
+
+def dragged_sliders(values: np.ndarray, curve: np.ndarray, snapshot: np.ndarray, low: np.ndarray, high: np.ndarray,
+                    locked_columns=(), tolerance: float = EDIT_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
+    """Which sliders were dragged at a frame: ``values`` (K,) are the shape keys' values now, ``curve`` and
+    ``snapshot`` (K,) what their curves play there and the snapshot's values, ``low``/``high`` (K,) the slider
+    ranges. Returns ``(columns, locked)``: the dragged free columns (to key there) and the (K,) bool mask of locked
+    sliders dragged (refused: never keyed).
+
+    A value counts as dragged when it differs (beyond the tolerance) both from the curve and from the snapshot,
+    each clamped to the slider range as Blender clamps the value: right after a curve edit the value may still
+    be the old, not yet re-evaluated one, and that is no drag.
+    """
+    values = np.asarray(values, np.float64)
+    dragged = (changed_values(np.clip(curve, low, high), values, tolerance)
+               & changed_values(np.clip(snapshot, low, high), values, tolerance))
+    locked = np.zeros_like(dragged)
+    columns = np.asarray(locked_columns, int)
+    locked[columns] = dragged[columns]
+    dragged[columns] = False
+    return np.flatnonzero(dragged), locked
+
+
+def locked_columns(model, locked) -> np.ndarray:
+    """Weight columns of the ``locked`` regions the model has."""
+    rows = [model.region_components[r] for r in locked if r in model.region_components]
+    return np.concatenate(rows) if rows else np.zeros(0, int)
+
+
+def pending_refusals(model, snapshot: np.ndarray, current: np.ndarray, locked, locked_drag=None,
+                     tolerance: float = EDIT_TOLERANCE) -> list:
+    """Locked regions, in the model's order, whose curves still differ from the snapshot somewhere (a refused
+    edit left as made), or whose slider was dragged (``locked_drag``, (K,) bool)."""
+    refused = set()
+    for region in locked:
+        columns = model.region_components.get(region)
+        if columns is None:
+            continue
+        a, b = snapshot[:, columns], current[:, columns]
+        rows = np.flatnonzero((a != b).any(axis=1))
+        if rows.size and changed_values(a[rows], b[rows], tolerance).any():
+            refused.add(region)
+    if locked_drag is not None and np.any(locked_drag):
+        refused.update(_regions_of(model, np.asarray(locked_drag, bool)))
+    return [r for r in model.region_names if r in refused]
+
+
+def with_drag(edit: LiveEdit, row: int, columns: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(written, values)`` of ``edit`` with slider values ``values`` dragged on ``columns`` at ``row`` (one of
+    ``edit.rows``) keyed too, as auto-keying would key them."""
+    written, merged = edit.written.copy(), edit.values.copy()
+    position = int(np.searchsorted(edit.rows, row))
+    if position >= edit.rows.size or edit.rows[position] != row:
+        raise ValueError(f"the dragged frame (row {row}) is not among the edit's rows")
+    written[position, columns] = True
+    merged[position, columns] = values
+    return written, merged
+
+
+def naturalness_warning(model, before: np.ndarray, after: np.ndarray, frames: np.ndarray):
+    """``(frame, distance)`` of the worst frame that an edit and its propagation take past the model's
+    naturalness threshold, or further past it (``before``/``after`` (n, K) slider values on ``frames``), else
+    None (also without a threshold)."""
+    threshold = model.naturalness_threshold
+    if threshold is None or len(frames) == 0:
+        return None
+    sigma = model.standard_deviations
+    was = model.naturalness(np.asarray(before, np.float64) * sigma)
+    now = model.naturalness(np.asarray(after, np.float64) * sigma)
+    worse = np.where((now > threshold) & (now > was), now, -np.inf)
+    worst = int(np.argmax(worse))
+    return (float(frames[worst]), float(now[worst])) if np.isfinite(worse[worst]) else None
+
+
+def revert_edit(model, snapshot: np.ndarray, current: np.ndarray, region: str,
+                tolerance: float = EDIT_TOLERANCE) -> LiveEdit | None:
+    """The edit that puts ``region``'s curves back to the snapshot where they differ from it (a refused edit
+    reverted), nothing else changed; None when they already agree."""
+    columns = model.region_components[region]
+    differs = changed_values(snapshot[:, columns], current[:, columns], tolerance)
+    rows = np.flatnonzero(differs.any(axis=1))
+    if not rows.size:
+        return None
+    written = np.zeros((rows.size, model.n_components), bool)
+    written[:, columns] = differs[rows]
+    values = np.array(current[rows], dtype=np.float64)
+    values[:, columns] = snapshot[rows][:, columns]
+    return LiveEdit(rows, values, written, np.array(snapshot[rows], dtype=np.float64))

@@ -176,13 +176,9 @@ def write_keys(fcurve, frames, values, interpolation="LINEAR", *, replace: bool 
     points = fcurve.keyframe_points
     if not replace and len(points):
         # Merge in numpy: new keys replace old keys on the same frame; the result is sorted.
-        old_co, old_codes = _read_co(points), _read_codes(points)
-        keep = ~np.isin(np.round(old_co[:, 0], 4), np.round(frames, 4))
-        frames = np.concatenate([old_co[keep, 0], frames])
-        values = np.concatenate([old_co[keep, 1], values])
-        codes = np.concatenate([old_codes[keep], codes])
-        order = np.argsort(frames, kind="stable")
-        frames, values, codes = frames[order], values[order], codes[order]
+        old_co = _read_co(points)
+        frames, values, codes = curves.merge_keys(old_co[:, 0], old_co[:, 1], _read_codes(points), frames, values,
+                                                  codes)
     if len(points):
         points.clear()
     if frames.size == 0:

@@ -50,6 +50,7 @@ from bpy.props import EnumProperty, StringProperty
 
 from .. import props, schema
 from ..core import catmull_rom, live_edits, storage
+from ..core import curves as key_curves
 from . import blend_data, key_memory
 from . import curves as curves_ops
 from . import model as model_ops
@@ -192,7 +193,7 @@ def _read_changes(state: LiveState, model, key, fitted_columns: np.ndarray) -> n
     RNA) is found on the update it causes. A per-frame curve's changed keys are its changed rows. A control-key
     curve is compared whole; when it changed, the moved keys of a fitted curve (``fitted_columns``) first get
     their Catmull-Rom handles back (the moved key and its neighbours: Fix Curves, locally), then only the frames
-    between the first and last key that differ (:func:`_rewritten_span`) are resampled."""
+    between the first and last key that differ (:func:`core.curves.rewritten_span`) are resampled."""
     fcurves = blend_data.fcurve_collection(key)
     if fcurves is None:
         return None
@@ -255,7 +256,7 @@ def _changed_sparse_rows(state: LiveState, k: int, fcurve, fitted: bool) -> np.n
         fcurve.update()                                      # a key dragged past another: sort, then start over
         return None
     if fitted:
-        first, last = _differing_keys(old, shape)
+        first, last = key_curves.differing_keys(old, shape)
         stale, left, right = catmull_rom.handles_to_fix_between(shape[0][:, 0], shape[0][:, 1], shape[2][:, 2:],
                                                                 shape[2][:, :2], first, last,
                                                                 curves_ops.PARAMETERISATION)
@@ -267,7 +268,7 @@ def _changed_sparse_rows(state: LiveState, k: int, fcurve, fitted: bool) -> np.n
             lo = max(first - 1, 0)
             key_memory.set_handles(fcurve, stale, left[stale - lo], right[stale - lo])
             shape = _read_shape(fcurve)
-    low, high = _rewritten_span(old, shape)
+    low, high = key_curves.rewritten_span(old, shape)
     window = np.arange(np.searchsorted(state.frames, low, side="left"),
                        np.searchsorted(state.frames, high, side="right"))
     values = key_memory.sample_shape(fcurve, shape, state.frames[window])
@@ -275,23 +276,6 @@ def _changed_sparse_rows(state: LiveState, k: int, fcurve, fitted: bool) -> np.n
     state.current[rows, k] = values[values != state.current[window, k]]
     state.sparse[k] = shape
     return rows
-
-
-def _differing_keys(old, new) -> tuple[int, int]:
-    """First and last key index of ``new`` that differs from ``old`` (key shapes, :func:`_rewritten_span`'s
-    comparison), covering inserted and removed keys."""
-    n = min(len(old[0]), len(new[0]))
-    head = _same_keys(old, new, slice(0, n), slice(0, n))
-    tail = _same_keys(old, new, slice(len(old[0]) - n, None), slice(len(new[0]) - n, None))
-    first = int(np.argmin(head)) if not head.all() else n
-    same_tail = int(np.argmin(tail[::-1])) if not tail.all() else n
-    last = len(new[0]) - 1 - same_tail
-    return min(first, len(new[0]) - 1), max(last, min(first, len(new[0]) - 1))
-
-
-def _same_keys(a, b, in_a: slice, in_b: slice) -> np.ndarray:
-    return ((a[0][in_a] == b[0][in_b]).all(axis=1) & (a[1][in_a] == b[1][in_b])
-            & (a[2][in_a] == b[2][in_b]).all(axis=1))
 
 
 def _not_free(fcurve, shape, first: int, last: int) -> np.ndarray:
@@ -315,49 +299,20 @@ def _frame_row(state: LiveState, frame: float) -> int | None:
 
 def _slider_drag(state: LiveState, model, key, frame: float, locked_columns: np.ndarray):
     """``(row, columns, values)`` of shape keys dragged away from their curve at ``frame`` (or None), and the
-    (K,) bool mask of locked sliders dragged (refused: never keyed).
-
-    A value counts as dragged when it differs (beyond the tolerance) both from the curve and from the snapshot
-    at that frame, each clamped to the slider range as Blender clamps the value: right after a curve edit the
-    value may still be the old, not yet re-evaluated one, and that is no drag.
-    """
+    (K,) bool mask of locked sliders dragged (:func:`core.live_edits.dragged_sliders`)."""
     row = _frame_row(state, frame)
     if row is None:
         return None, np.zeros(model.n_components, bool)
     values = blend_data.key_block_values(key).astype(np.float64)[state.block_index]
     low, high = blend_data.key_block_ranges(key)
-    low, high = low[state.block_index], high[state.block_index]
-    curve = np.clip(state.current[row], low, high)
-    snapshot = np.clip(state.snapshot[row], low, high)
-    dragged = live_edits.changed_values(curve, values) & live_edits.changed_values(snapshot, values)
-    locked_drag = np.zeros_like(dragged)
-    locked_drag[locked_columns] = dragged[locked_columns]
-    dragged[locked_columns] = False                          # a locked slider is never keyed: refused
-    columns = np.flatnonzero(dragged)
+    columns, locked_drag = live_edits.dragged_sliders(values, state.current[row], state.snapshot[row],
+                                                      low[state.block_index], high[state.block_index],
+                                                      locked_columns)
     return (row, columns, values[columns]) if columns.size else None, locked_drag
 
 
 # ----------------------------------------------------------------------------------------------------------
 # Propagating and writing
-
-def _locked_columns(model, locked) -> np.ndarray:
-    rows = [model.region_components[r] for r in locked if r in model.region_components]
-    return np.concatenate(rows) if rows else np.zeros(0, int)
-
-
-def _pending_refusals(state: LiveState, model, locked) -> list:
-    """Locked regions whose curves still differ from the snapshot somewhere (a refused edit left as made)."""
-    refused = []
-    for region in locked:
-        columns = model.region_components.get(region)
-        if columns is None:
-            continue
-        a, b = state.snapshot[:, columns], state.current[:, columns]
-        rows = np.flatnonzero((a != b).any(axis=1))
-        if rows.size and live_edits.changed_values(a[rows], b[rows]).any():
-            refused.append(region)
-    return refused
-
 
 def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -> None:
     """Key what ``live`` says changed (and the dragged values) and update the caches and the stored snapshot.
@@ -366,15 +321,10 @@ def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -
     :func:`operators.curves.write_control_keys` keeps its keys outside the written span and refits the span within
     the fit's tolerance; the snapshot then takes what its curves now play (:func:`_take_rewritten`). Any other
     control-key curve (the animator's own keys) gets keys added on the written frames, its other keys kept."""
-    written = live.written.copy()
-    values = live.values.copy()
+    written, values = (live.written, live.values) if drag is None else live_edits.with_drag(live, *drag)
     dragged_columns = np.zeros(model.n_components, bool)
     if drag is not None:
-        row, columns, dragged = drag
-        position = int(np.searchsorted(live.rows, row))
-        written[position, columns] = True
-        values[position, columns] = dragged
-        dragged_columns[columns] = True
+        dragged_columns[drag[1]] = True
     fcurves = blend_data.fcurve_collection(key, create=True)
     paths = _paths(model)
     fitted = _control_key_regions(obj, model, state)
@@ -452,13 +402,13 @@ def _take_rewritten(state: LiveState, fcurves, paths, columns, span: np.ndarray)
     """After we rewrote ``columns``' control keys for the values set on rows ``span``: the caches take what the
     curves now play, and the snapshot moves with our rewrite (:func:`core.catmull_rom.baseline_after_rewrite`:
     where the curves held the snapshot, it becomes what they play, so the next update finds no edit). Only the
-    span and the frames between the first and the last key that changed (:func:`_rewritten_span`) are resampled.
+    span and the frames between the first and the last key that changed (:func:`core.curves.rewritten_span`) are resampled.
     Returns the rows that changed."""
     changed = []
     for column in columns:
         fcurve = fcurves.find(paths[column])
         shape = _read_shape(fcurve)
-        low, high = _rewritten_span(state.sparse[column], shape)
+        low, high = key_curves.rewritten_span(state.sparse[column], shape)
         window = np.union1d(span, np.arange(np.searchsorted(state.frames, low, side="right"),
                                             np.searchsorted(state.frames, high, side="left")))
         after = key_memory.sample_shape(fcurve, shape, state.frames[window])
@@ -470,29 +420,6 @@ def _take_rewritten(state: LiveState, fcurves, paths, columns, span: np.ndarray)
         state.sparse[column] = shape
         changed.append(rows)
     return np.concatenate(changed)
-
-
-def _rewritten_span(old, new) -> tuple[float, float]:
-    """Frames ``(low, high)`` outside which a curve rewritten from key shape ``old`` to ``new`` (as
-    :func:`blend_data.read_key_shape` gives them, or None) plays exactly as before: a Bézier segment depends only on
-    its two keys (frame, value, interpolation, handles), so the keys identical from either end bound the change."""
-    if old is None or len(old[0]) == 0 or len(new[0]) == 0:
-        return -np.inf, np.inf
-    (old_co, old_codes, old_handles), (new_co, new_codes, new_handles) = old, new
-    n = min(len(old_co), len(new_co))
-
-    def same(a, b):
-        return ((a[0] == b[0]).all(axis=1) & (a[1] == b[1]) & (a[2] == b[2]).all(axis=1))
-
-    head = same((old_co[:n], old_codes[:n], old_handles[:n]), (new_co[:n], new_codes[:n], new_handles[:n]))
-    tail = same((old_co[-n:], old_codes[-n:], old_handles[-n:]), (new_co[-n:], new_codes[-n:], new_handles[-n:]))
-    first = int(np.argmin(head)) if not head.all() else n        # keys [0, first) identical
-    last = int(np.argmin(tail[::-1])) if not tail.all() else n   # the last ``last`` keys identical
-    if first == n and last == n and len(old_co) == len(new_co):
-        return 0.0, 0.0                                          # nothing changed: an empty span
-    low = new_co[first - 1, 0] if first >= 1 else -np.inf
-    high = new_co[len(new_co) - last, 0] if last >= 1 else np.inf
-    return float(low), float(high)
 
 
 def _store_snapshot(obj, model, state: LiveState) -> None:
@@ -544,7 +471,7 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     _states[obj.session_uid] = state
     settings = obj.orthoface
     locked = props.locked_regions(obj)
-    locked_columns = _locked_columns(model, locked)
+    locked_columns = live_edits.locked_columns(model, locked)
     frame = None if scene is None else scene.frame_current + scene.frame_subframe
     drag, locked_drag = (None, None) if frame is None else _slider_drag(state, model, key, frame, locked_columns)
     if drag is not None:
@@ -554,20 +481,13 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     live = live_edits.propagate_edits(model, state.snapshot, state.current, locked=locked, method=settings.method,
                                       strength=settings.strength, falloff=settings.edit_falloff,
                                       frames=state.frames, rows=rows, falloff_columns=dense_columns)
-    refused = _pending_refusals(state, model, locked)
-    if locked_drag is not None and locked_drag.any():
-        dragged_regions = {model_ops.component_region(model.names[c]) for c in np.flatnonzero(locked_drag)}
-        refused = [r for r in model.region_names if r in dragged_regions or r in refused]
+    refused = live_edits.pending_refusals(model, state.snapshot, state.current, locked, locked_drag)
     if refused and refuse_raises:
         raise ModelError(f"region '{refused[0]}' is both edited and locked: unlock it or undo its edit")
-    sigma = model.standard_deviations
-    threshold = model.naturalness_threshold
     touched = live.rows[live.written.any(axis=1)] if live.rows.size else live.rows
     if drag is not None:
         touched = np.union1d(touched, [drag[0]])
-    natural_before = None
-    if threshold is not None and touched.size:
-        natural_before = model.naturalness(state.snapshot[touched] * sigma)
+    before_touched = state.snapshot[touched].copy() if model.naturalness_threshold is not None else None
     _refuse_undisplayable(obj, model, state, live)
     written_rows = live.rows
     if live.written.any() or drag is not None:
@@ -586,13 +506,11 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
         state.snapshot[live.rows] = live.snapshot            # sub-tolerance residue learnt
     result = PropagationResult(live.edited_regions, live.moved_regions, live.n_edited_frames, settings.method,
                                locked, refused)
-    if natural_before is not None:
+    if before_touched is not None:
         # Warn when the edit and its propagation take a frame past the threshold (or further past it).
-        distance = model.naturalness(state.current[touched] * sigma)
-        worse = np.where((distance > threshold) & (distance > natural_before), distance, -np.inf)
-        worst = int(np.argmax(worse))
-        if np.isfinite(worse[worst]):
-            result.unnatural_frame, result.naturalness = float(state.frames[touched[worst]]), float(distance[worst])
+        worst = live_edits.naturalness_warning(model, before_touched, state.current[touched], state.frames[touched])
+        if worst is not None:
+            result.unnatural_frame, result.naturalness = worst
     return result
 
 
@@ -979,20 +897,13 @@ def revert_region(obj, region: str, scene=None) -> int:
     model = model_ops.get_model(obj)
     key = model_ops.model_key(obj)
     state = _build_state(obj, model, key)
-    columns = model.region_components[region]
-    differs = live_edits.changed_values(state.snapshot[:, columns], state.current[:, columns])
-    rows = np.flatnonzero(differs.any(axis=1))
-    if rows.size:
-        written = np.zeros((rows.size, model.n_components), bool)
-        written[:, columns] = differs[rows]
-        values = state.current[rows].copy()
-        values[:, columns] = state.snapshot[rows][:, columns]
-        revert = live_edits.LiveEdit(rows, values, written, state.snapshot[rows].copy())
+    revert = live_edits.revert_edit(model, state.snapshot, state.current, region)
+    if revert is not None:
         _write(obj, model, key, state, revert, None)
     if scene is not None:
         _show_current_frame(key, state, scene.frame_current + scene.frame_subframe)
     _states[obj.session_uid] = state
-    return int(rows.size)
+    return 0 if revert is None else int(revert.rows.size)
 
 
 classes = (ORTHOFACE_OT_propagate_edits, ORTHOFACE_OT_live_propagation, ORTHOFACE_OT_resolve_refused_edit)

@@ -153,3 +153,35 @@ def test_mixed_segments_each_take_their_own_path(monkeypatch):
     fast = bezier_values(*args)
     _bisection_only(monkeypatch)
     np.testing.assert_allclose(fast, bezier_values(*args), rtol=0, atol=1e-9)
+
+
+def _shape(frames, values, codes=None, handles=None):
+    frames, values = np.asarray(frames, float), np.asarray(values, float)
+    codes = np.full(frames.size, 2, np.uint8) if codes is None else np.asarray(codes, np.uint8)
+    handles = np.column_stack([frames + 1, values, frames - 1, values]) if handles is None else handles
+    return np.column_stack([frames, values]), codes, handles
+
+
+def test_rewritten_span_is_bounded_by_the_identical_keys_at_either_end():
+    from core.curves import differing_keys, rewritten_span
+    old = _shape([0, 10, 20, 30, 40, 50], [0, 1, 2, 3, 4, 5])
+    assert rewritten_span(old, old) == (0.0, 0.0) and differing_keys(old, old)[0] == 6
+    moved = _shape([0, 10, 20, 30, 40, 50], [0, 1, 2.5, 3, 4, 5])
+    assert rewritten_span(old, moved) == (10.0, 30.0) and differing_keys(old, moved) == (2, 2)
+    inserted = _shape([0, 10, 20, 25, 30, 40, 50], [0, 1, 2, 2.5, 3, 4, 5])
+    assert rewritten_span(old, inserted) == (20.0, 30.0) and differing_keys(old, inserted) == (3, 3)
+    removed = _shape([0, 10, 30, 40, 50], [0, 1, 3, 4, 5])
+    assert rewritten_span(old, removed) == (10.0, 30.0) and differing_keys(old, removed) == (2, 1)
+    held = _shape([0, 10, 20, 30, 40, 50], [0, 1, 2, 3, 4, 5], codes=[2, 2, 2, 2, 0, 2])   # a CONSTANT key
+    assert rewritten_span(old, held) == (30.0, 50.0)
+    first = _shape([0, 10, 20, 30, 40, 50], [9, 1, 2, 3, 4, 5])
+    assert rewritten_span(old, first) == (-np.inf, 10.0)
+    assert rewritten_span(None, old) == (-np.inf, np.inf)
+
+
+def test_merge_keys_replaces_keys_on_the_same_frame_and_sorts():
+    from core.curves import merge_keys
+    frames, values, codes = merge_keys([0.0, 10.0, 20.0], [0.0, 1.0, 2.0], [1, 1, 1], [10.00001, 5.0], [7.0, 8.0],
+                                       [0, 0])
+    assert frames.tolist() == [0.0, 5.0, 10.00001, 20.0]
+    assert values.tolist() == [0.0, 8.0, 7.0, 2.0] and codes.tolist() == [1, 0, 0, 1]

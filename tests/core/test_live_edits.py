@@ -172,3 +172,87 @@ def test_changed_keys_finds_value_edits_and_sends_structural_ones_to_the_full_pa
     moved[2 * 7] += 0.5                           # key 7 moved in time
     assert changed_keys(co, moved) is None
     assert changed_keys(co, co[:-2]) is None      # a key deleted
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The decisions live mode makes (moved out of operators/live.py)
+
+def test_a_slider_counts_as_dragged_only_away_from_both_curve_and_snapshot_and_locked_ones_are_refused(setup):
+    from core.live_edits import dragged_sliders, locked_columns
+    model, values = setup
+    curve, snapshot = values[10].copy(), values[10].copy()
+    low, high = np.full(30, -5.0), np.full(30, 5.0)
+    shown = curve.copy()
+    jaw, brow = _first(model, "jaw"), _first(model, "left_eyebrow")
+    shown[jaw] += 0.5
+    shown[brow] += 0.5
+    columns, locked = dragged_sliders(shown, curve, snapshot, low, high, locked_columns(model, ["left_eyebrow"]))
+    assert columns.tolist() == [jaw] and np.flatnonzero(locked).tolist() == [brow]
+    # A value not yet re-evaluated after a curve edit: it still equals the snapshot, so no drag.
+    edited_curve = curve.copy()
+    edited_curve[jaw] += 0.5
+    assert dragged_sliders(curve, edited_curve, snapshot, low, high)[0].size == 0
+    # Blender clamps a value to its slider: a curve past the range shown at the limit is no drag either.
+    past = curve.copy()
+    past[jaw] = 7.0
+    at_limit = curve.copy()
+    at_limit[jaw] = 5.0
+    assert dragged_sliders(at_limit, past, past, low, high)[0].size == 0
+
+
+def test_pending_refusals_name_locked_regions_that_still_differ_or_were_dragged(setup):
+    from core.live_edits import pending_refusals
+    model, values = setup
+    current = values.copy()
+    current[40, _first(model, "jaw")] += 1.0
+    current[41, _first(model, "forehead")] += 0.5e-6                 # below the tolerance: no edit
+    assert pending_refusals(model, values, current, ["forehead", "jaw"]) == ["jaw"]
+    assert pending_refusals(model, values, current, ["forehead"]) == []
+    drag = np.zeros(30, bool)
+    drag[_first(model, "forehead")] = True
+    assert pending_refusals(model, values, current, ["jaw", "forehead"], drag) == ["forehead", "jaw"]
+
+
+def test_a_drag_is_keyed_with_the_propagation_on_its_row(setup):
+    from core.live_edits import with_drag
+    model, values = setup
+    current = values.copy()
+    jaw = _first(model, "jaw")
+    current[30, jaw] += 1.0
+    live = propagate_edits(model, values, current)
+    written, merged = with_drag(live, 30, np.array([_first(model, "left_eye")]), np.array([2.5]))
+    row = int(np.flatnonzero(live.rows == 30)[0])
+    assert written[row, _first(model, "left_eye")] and merged[row, _first(model, "left_eye")] == 2.5
+    assert np.array_equal(np.delete(written, _first(model, "left_eye"), axis=1),
+                          np.delete(live.written, _first(model, "left_eye"), axis=1))
+    with pytest.raises(ValueError, match="not among the edit's rows"):
+        with_drag(live, 31, np.array([jaw]), np.array([1.0]))
+
+
+def test_the_naturalness_warning_names_the_worst_frame_pushed_past_the_threshold(setup):
+    from core.live_edits import naturalness_warning
+    model, values = setup
+    frames = np.arange(values.shape[0], dtype=float) + 1
+    assert model.naturalness_threshold is not None
+    rows = np.array([5, 6, 7])
+    after = values[rows].copy()
+    assert naturalness_warning(model, values[rows], after, frames[rows]) is None          # nothing moved
+    after[1] += 4.0                                                       # frame 7 pushed far out
+    frame, distance = naturalness_warning(model, values[rows], after, frames[rows])
+    assert frame == 7.0 and distance > model.naturalness_threshold
+    # Already outside and brought back in: no warning.
+    assert naturalness_warning(model, after, values[rows], frames[rows]) is None
+
+
+def test_revert_edit_puts_only_the_region_back_to_the_snapshot(setup):
+    from core.live_edits import revert_edit
+    model, values = setup
+    current = values.copy()
+    jaw = model.region_components["jaw"]
+    current[50:53, jaw[0]] += 1.0
+    current[60, _first(model, "left_eye")] += 1.0
+    revert = revert_edit(model, values, current, "jaw")
+    assert revert.rows.tolist() == [50, 51, 52]
+    assert np.array_equal(np.flatnonzero(revert.written.any(axis=0)), [jaw[0]])
+    np.testing.assert_array_equal(revert.values[:, jaw], values[50:53][:, jaw])
+    assert revert_edit(model, values, values, "jaw") is None
