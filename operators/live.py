@@ -402,8 +402,8 @@ def _take_rewritten(state: LiveState, fcurves, paths, columns, span: np.ndarray)
     """After we rewrote ``columns``' control keys for the values set on rows ``span``: the caches take what the
     curves now play, and the snapshot moves with our rewrite (:func:`core.catmull_rom.baseline_after_rewrite`:
     where the curves held the snapshot, it becomes what they play, so the next update finds no edit). Only the
-    span and the frames between the first and the last key that changed (:func:`core.curves.rewritten_span`) are resampled.
-    Returns the rows that changed."""
+    span and the frames between the first and the last key that changed (:func:`core.curves.rewritten_span`)
+    are resampled. Returns the rows that changed."""
     changed = []
     for column in columns:
         fcurve = fcurves.find(paths[column])
