@@ -746,7 +746,8 @@ def _undo_redo_handler(scene, *_args):
 
 
 def undo_redo_resync(scene) -> None:
-    """``undo_post`` / ``redo_post``: the curves are what the undo restored; make the snapshot match them."""
+    """``undo_post`` / ``redo_post``: the curves are what the undo restored; make the snapshot match them, but for
+    the locked regions (see :func:`_resync_keeping_refusals`)."""
     global last_live_message
     _states.clear()
     if not is_live(scene):
@@ -754,11 +755,36 @@ def undo_redo_resync(scene) -> None:
     try:
         for obj in model_objects():
             if model_ops.has_projection(obj):
-                resync_snapshot(obj)
+                _resync_keeping_refusals(obj)
         _last_frame[scene.name] = scene.frame_current + scene.frame_subframe
     except Exception as error:  # noqa: BLE001 -- never raise into Blender from a handler
         last_live_message = f"Live propagation could not re-sync after undo: {error}"
         print(f"OrthoFace: {last_live_message}")
+
+
+def _resync_keeping_refusals(obj) -> None:
+    """After an undo or redo: the snapshot takes the curves as they are, so nothing propagates again, except in
+    the locked regions. Propagation never writes a locked region, so where its curves differ from the snapshot the
+    undo or redo restored, that is a refused edit (a redo can bring one back): it stays refused, and *Revert to
+    Snapshot* reverts it. The status follows: a refusal the undo took back is no longer offered."""
+    model = model_ops.get_model(obj)
+    key = model_ops.model_key(obj)
+    if key is None:
+        _states.pop(obj.session_uid, None)
+        return
+    state = _build_state(obj, model, key)
+    locked = props.locked_regions(obj)
+    columns = live_edits.locked_columns(model, locked)
+    snapshot = state.current.copy()
+    snapshot[:, columns] = state.snapshot[:, columns]
+    state.snapshot = snapshot
+    _store_snapshot(obj, model, state)
+    _states[obj.session_uid] = state
+    refused = live_edits.pending_refusals(model, state.snapshot, state.current, locked)
+    entry = _status.get(obj.name)
+    if refused or entry is not None:
+        _status[obj.name] = {"message": entry["message"] if entry else "", "refused": refused,
+                             "warning": entry["warning"] if entry else ""}
 
 
 @persistent

@@ -730,3 +730,31 @@ def test_an_edit_made_by_a_script_is_found_and_propagated(live, projected, blend
     after = _curves(obj, blend_data, model.names)
     moved = np.flatnonzero((after != before).any(axis=1))
     np.testing.assert_array_equal(moved, [30])
+
+
+def test_after_an_undo_or_redo_a_refused_edit_stays_revertable_or_is_no_longer_offered(live, projected, blend_data,
+                                                                                        run_op):
+    """Issue 23: Revert to Snapshot after an undo or redo reverted 0 frames while the panel kept offering it."""
+    from test_panels import draw
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    bpy.context.scene.orthoface.model = obj
+    obj.orthoface.lock_jaw = True
+    before = _curves(obj, blend_data, model.names)
+    name = _edit(obj, blend_data, model, "jaw", FRAMES[10:14], 1.0)
+    _update()
+    assert live.status(obj)["refused"] == ["jaw"]
+    # A redo that brings the refused edit back (the curves keep it): still refused, and Revert reverts it.
+    live.undo_redo_resync(bpy.context.scene)
+    assert live.status(obj)["refused"] == ["jaw"]
+    out = run_op(bpy.ops.orthoface.resolve_refused_edit, model=obj.name, region="jaw", action='REVERT')
+    assert out.finished and "Reverted jaw on 4 frame(s)" in out.messages("INFO")[-1], out
+    np.testing.assert_array_equal(_curves(obj, blend_data, model.names), before)
+    # An undo that takes the refused edit back: the refusal is no longer offered.
+    _edit(obj, blend_data, model, "jaw", FRAMES[20:22], 1.0)
+    _update()
+    assert live.status(obj)["refused"] == ["jaw"]
+    blend_data.write_keys(_fcurve(obj, blend_data, name), FRAMES, before[:, model.names.index(name)])
+    live.undo_redo_resync(bpy.context.scene)
+    assert live.status(obj)["refused"] == []
+    assert ("operator", "orthoface.resolve_refused_edit") not in draw("VIEW3D_PT_orthoface_weights")
