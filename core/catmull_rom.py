@@ -816,8 +816,9 @@ def _refit_window(frames, target, curves, start, end, metric, tolerance, paramet
         values[:, c] = column
         # The span starts from its old key frames, keyed on the new values (a propagated change is smooth, so
         # few keys need adding; the greedy inserts them).
-        seed = ~k & w & np.isin(x, grid)
-        index = np.searchsorted(grid, x[seed])
+        span_keys = x[~k & w]
+        index = np.searchsorted(grid, span_keys)
+        index = index[(index < grid.size) & (grid[np.minimum(index, grid.size - 1)] == span_keys)]
         keyed[c, index] = True
         key_values[index, c] = values[index, c]
     if open_low:

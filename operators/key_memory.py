@@ -89,6 +89,14 @@ def key_shape(view: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return co, view["interpolation"].copy(), handles
 
 
+def matches_shape(view: np.ndarray, shape) -> bool:
+    """Whether a :func:`records` view holds exactly the keys of ``shape`` (:func:`key_shape`), compared in place."""
+    co, codes, handles = shape
+    return (len(view) == len(co) and np.array_equal(view["co"], co) and np.array_equal(view["interpolation"], codes)
+            and np.array_equal(view["handle_right"], handles[:, :2])
+            and np.array_equal(view["handle_left"], handles[:, 2:]))
+
+
 def sample_shape(fcurve, shape, frames) -> np.ndarray:
     """Values at ``frames`` of ``fcurve`` whose keys are ``shape`` (as :func:`key_shape` gives it, read this
     update): :func:`core.curves.evaluate_keys`, with Blender evaluating the frames of easing segments."""
@@ -126,12 +134,12 @@ def splice_control_keys(fcurve, old_shape, key_frames, key_values, handle_left, 
     new_right = np.asarray(handle_right, np.float64).astype(np.float32)
     old_right = np.asarray(old_shape[2][:, :2]).astype(np.float32)
     old_left = np.asarray(old_shape[2][:, 2:]).astype(np.float32)
-    in_new = np.isin(old_co[:, 0], new_co[:, 0])
+    in_new = _members(old_co[:, 0], new_co[:, 0])
     points = fcurve.keyframe_points
     for index in np.flatnonzero(~in_new)[::-1].tolist():
         points.remove(points[index], fast=True)
     kept_old = np.flatnonzero(in_new)
-    is_old = np.isin(new_co[:, 0], old_co[:, 0])
+    is_old = _members(new_co[:, 0], old_co[:, 0])
     for frame, value in new_co[~is_old].tolist():
         points.insert(frame, value, options={'FAST'})
     if len(points) != len(new_co):
@@ -164,6 +172,14 @@ def splice_control_keys(fcurve, old_shape, key_frames, key_values, handle_left, 
         point.handle_right = (float(new_right[j, 0]), float(new_right[j, 1]))
         written += 1
     return written
+
+
+def _members(values: np.ndarray, sorted_set: np.ndarray) -> np.ndarray:
+    """``np.isin`` for a sorted ``sorted_set``, by binary search (no sort of either)."""
+    if sorted_set.size == 0:
+        return np.zeros(values.shape, bool)
+    at = np.minimum(np.searchsorted(sorted_set, values), sorted_set.size - 1)
+    return sorted_set[at] == values
 
 
 def set_handles(fcurve, indices, handle_left, handle_right) -> None:

@@ -249,7 +249,10 @@ def _read_shape(fcurve):
 def _changed_sparse_rows(state: LiveState, k: int, fcurve, fitted: bool) -> np.ndarray | None:
     """Rows where control-key curve ``k`` now plays differently (caches updated); for a fitted curve, moved keys
     get their Catmull-Rom handles first."""
-    old, shape = state.sparse[k], _read_shape(fcurve)
+    old, view = state.sparse[k], key_memory.records(fcurve)
+    if view is not None and key_memory.matches_shape(view, old):
+        return np.zeros(0, int)                              # compared in place: nothing copied
+    shape = blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
     if not _shape_differs(shape, old):
         return np.zeros(0, int)
     if np.any(np.diff(shape[0][:, 0]) <= 0):
