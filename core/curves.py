@@ -18,6 +18,8 @@ import numpy as np
 
 # Bisection steps for x(t) = f: each halves the bracket, so 48 reach float64 resolution on [0, 1].
 _BISECTION_STEPS = 48
+# Newton steps for x(t) = f before bisection takes over (see _solve_time).
+_NEWTON_STEPS = 6
 # Handles this close to the thirds of their segment in time (a fraction of its span) count as exactly there: x(t)
 # is then linear in t to within 0.44 x this fraction of the span (the largest of 3 s t (s d1 + t d2) for handle
 # offsets d1, d2 with s = 1 - t), so t errs by under 5e-10: far below Blender's own float32 evaluation. The fitted
@@ -77,14 +79,34 @@ def thirds_handles(x0, x1, x2, x3) -> np.ndarray:
 
 
 def _solve_time(frames, x0, x1, x2, x3) -> np.ndarray:
-    """t in [0, 1] with x(t) = frame, by bisection (with corrected handles x(t) is non-decreasing on [0, 1])."""
+    """t in [0, 1] with x(t) = frame (with corrected handles x(t) is non-decreasing on [0, 1]): Newton's method
+    from the linear guess, kept inside a shrinking bracket (a step that would leave it bisects instead), which
+    converges in a few steps on Catmull-Rom and Graph Editor handles; frames it has not settled within
+    ``_NEWTON_STEPS`` finish by plain bisection."""
+    span = x3 - x0
+    t = np.clip((frames - x0) / np.where(span > 0, span, 1.0), 0.0, 1.0)
     low, high = np.zeros(frames.shape), np.ones(frames.shape)
-    for _ in range(_BISECTION_STEPS):
-        middle = 0.5 * (low + high)
-        below = _cubic(x0, x1, x2, x3, middle) < frames
-        low = np.where(below, middle, low)
-        high = np.where(below, high, middle)
-    return 0.5 * (low + high)
+    settle = 1e-12 * np.maximum(np.abs(span), 1.0)
+    for _ in range(_NEWTON_STEPS):
+        error = _cubic(x0, x1, x2, x3, t) - frames
+        low = np.where(error < 0, t, low)
+        high = np.where(error > 0, t, high)
+        s = 1.0 - t
+        slope = 3.0 * (s * s * (x1 - x0) + 2.0 * s * t * (x2 - x1) + t * t * (x3 - x2))
+        newton = t - error / np.where(slope > 0, slope, 1.0)
+        inside = (slope > 0) & (newton > low) & (newton < high)
+        t = np.where(np.abs(error) <= settle, t, np.where(inside, newton, 0.5 * (low + high)))
+    unsettled = np.abs(_cubic(x0, x1, x2, x3, t) - frames) > settle
+    if unsettled.any():
+        low, high = low[unsettled], high[unsettled]
+        at, a, b, c, d = frames[unsettled], x0[unsettled], x1[unsettled], x2[unsettled], x3[unsettled]
+        for _ in range(_BISECTION_STEPS):
+            middle = 0.5 * (low + high)
+            below = _cubic(a, b, c, d, middle) < at
+            low = np.where(below, middle, low)
+            high = np.where(below, high, middle)
+        t[unsettled] = 0.5 * (low + high)
+    return t
 
 
 # Blender's Keyframe.interpolation enum values of the interpolations evaluated here.

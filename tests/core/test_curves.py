@@ -1,6 +1,7 @@
 """Bézier F-curve segments in numpy."""
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -185,3 +186,21 @@ def test_merge_keys_replaces_keys_on_the_same_frame_and_sorts():
                                        [0, 0])
     assert frames.tolist() == [0.0, 5.0, 10.00001, 20.0]
     assert values.tolist() == [0.0, 8.0, 7.0, 2.0] and codes.tolist() == [1, 0, 0, 1]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_time_solve_lands_on_the_frame_for_any_handles(seed):
+    """x(t) = frame solved by Newton inside a bracket, bisection where it does not settle: the frame it lands on
+    is the one asked, to 1e-9 frames, for handles anywhere (corrected as Blender corrects them)."""
+    from core.curves import _cubic, _solve_time, corrected_handles
+    rng = np.random.default_rng(seed)
+    n = 2000
+    x0 = rng.uniform(-100, 100, n)
+    x3 = x0 + rng.uniform(0.5, 60, n)
+    x1 = x0 + rng.uniform(-0.5, 1.5, n) * (x3 - x0)
+    x2 = x3 - rng.uniform(-0.5, 1.5, n) * (x3 - x0)
+    x1, _, x2, _ = corrected_handles(x0, x1, np.zeros(n), x2, np.zeros(n), x3, np.zeros(n), np.zeros(n))
+    frames = x0 + rng.uniform(0, 1, n) * (x3 - x0)
+    t = _solve_time(frames, x0, x1, x2, x3)
+    assert ((t >= 0) & (t <= 1)).all()
+    np.testing.assert_allclose(_cubic(x0, x1, x2, x3, t), frames, rtol=0, atol=1e-9)
