@@ -180,7 +180,7 @@ def bench_blender() -> list[Row]:
     if not all(path.exists() for path in paths):
         print(f"\n(Blender curves benchmark skipped: {SHARED_DATA / 'animface'} not found)")
         return []
-    from bench.headless import addon_module, bpy, enable_addon
+    from cli.headless import addon_module, bpy, enable_addon
 
     enable_addon()
     blend_data, model_ops = addon_module("operators.blend_data"), addon_module("operators.model")
@@ -202,7 +202,7 @@ def bench_blender() -> list[Row]:
         start = time.perf_counter()
         bpy.ops.orthoface.fit_curves(model=obj.name, tolerance=0.5)
         fit_seconds = time.perf_counter() - start
-        record = addon_module("operators.curves").curve_record(obj)
+        record = addon_module("operators.control_curves").curve_record(obj)
         fitted_read = best_time(read, repeat=3)
         bisection_read = _bisection_read_time(addon_module("core.curves"), read)
         rows.append(Row(f"fit_curves operator, {path.stem} ({frames.size:,} frames x 30), 0.5 mm", fit_seconds,

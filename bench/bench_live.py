@@ -79,6 +79,7 @@ def main():
     blend_data = sys.modules[f"{addon}.operators.blend_data"]
     schema = sys.modules[f"{addon}.schema"]
     live = sys.modules[f"{addon}.operators.live"]
+    propagation = sys.modules[f"{addon}.operators.propagation"]
     modules = (core, take_data, model_ops, blend_data, schema)
     rows = []
     cases = [("one-key edit", 10_000, 1, None), ("one-key edit", 100_000, 1, None),
@@ -107,7 +108,7 @@ def main():
         for _ in range(5):
             edit()
             start = time.perf_counter()
-            live.sync_model(obj, scene)
+            propagation.sync_model(obj, scene)
             handler.append(time.perf_counter() - start)
         bpy.context.view_layer.update()
         bare_read = best_time(_bare_read(blend_data, key, model, n_frames), repeat=7)

@@ -37,7 +37,7 @@ JAW_SECONDS = (6.0, 7.0)           # the jaw opens and closes over this second, 
 BROW_RAISE_MM = 3.5                # peak lift of the right eyebrow's markers (mean, upward)
 JAW_OPEN_MM = 8.0                  # peak drop of the jaw's markers (mean, downward)
 CURVE_TOLERANCE_MM = 0.5
-KEY_GRID = 3                       # frames between a fitted curve's possible keys (operators/curves.py)
+KEY_GRID = 3                       # frames between a fitted curve's possible keys (operators/control_curves.py)
 RENDER_SIZE = (1200, 400)          # three panels side by side; Workbench
 
 
@@ -174,7 +174,7 @@ class _Job:
     """One run of the demo: the add-on's modules, the scene's take and model, and what was written so far."""
 
     def __init__(self, out: Path, echo, n_steps: int):
-        from bench.headless import addon_enabled, addon_module, bpy, enable_addon
+        from cli.headless import addon_enabled, addon_module, bpy, enable_addon
 
         if not addon_enabled():
             enable_addon()

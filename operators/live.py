@@ -1,616 +1,46 @@
-"""Propagation of the animator's edits: the Propagate Edits button, and live propagation.
+"""Live propagation (``orthoface.live_propagation``): the face follows as the animator edits, propagating each
+edit as it is made (the work is :func:`operators.propagation.sync_model`).
 
-The model object keeps a snapshot of the weights as last written to its shape-key curves (``schema.SNAPSHOT_KEY``).
-An edit is what differs from it by more than ``core.propagate.EDIT_TOLERANCE`` σ (float32 round trips and a key
-moved and moved back are not edits). Propagation (:func:`core.live_edits.propagate_edits`) runs on the edited
-frames only, with the model's locks, method, strength and edit falloff, and writes only the keys whose values
-change: the animator's own keys on the edited regions are never rewritten, locked regions never touched.
+In the UI, ``invoke`` runs a modal operator: the header reads "Live propagation: on — Esc to stop" (set only
+when its text changes). Esc stops it, unless another modal tool is running (a transform after G, a box select:
+that Esc cancels the tool, :func:`esc_stops_live`); so do the panel toggle (drawn depressed while on) and a second
+call. Every other event, right-click included, passes through: right-click opens Blender's context menus
+(Insert Keyframe on a slider, the Graph Editor's key menu). ``execute`` toggles the same mode for scripts and
+headless Blender (no modal there). The work is plain functions that the ``depsgraph_update_post`` handler calls
+(:func:`live_update`), so tests call them too.
 
-**Live propagation** (``orthoface.live_propagation``). In the UI, ``invoke`` runs a modal operator: the header
-reads "Live propagation: on — Esc to stop" (set only when its text changes); Esc (unless it cancels another
-modal tool, see :func:`esc_stops_live`), the panel toggle (drawn depressed while on) or a second call stop it;
-every other event, right-click included, passes through. ``execute`` toggles the same mode for scripts and
-headless Blender (no modal there). The work is plain functions that the ``depsgraph_update_post`` handler
-calls (:func:`live_update`):
-
-* *Incremental path*: each model keeps a :class:`LiveState` in memory: the snapshot and the curves' values per
-  frame, and each per-frame curve's key buffer. An update reads the 30 curves' keys into preallocated buffers
-  (one ``foreach_get`` each), diffs them against the cached buffers, propagates only the edited rows and sets
-  only the changed keys; the snapshot's rows are updated in place (memory and the .blend). Curves with sparse
-  control keys (Bézier, Catmull-Rom fits) are compared key by key and resampled at the take's frames when they
-  change. A changed key count or key frame (keys inserted, deleted, moved in time), a rebuilt or re-projected
-  model, or a snapshot rewritten by another tool falls back to the full path (resample everything).
-* *Fitted curves* (Fit Curves, :mod:`operators.curves`): before diffing, live mode recomputes the handles of moved
-  control keys (``curves.fix_control_curves``), so the curve stays the Catmull-Rom spline through its keys and
-  exactly the frames it changed on (from two keys before a moved key to two after) propagate. Propagation (live
-  and the button alike) writes a fitted free region as control keys (``curves.write_control_keys``: its keys
-  outside the written span kept, the span refitted within the fit's tolerance in mm), and the snapshot takes what
-  its curves then play, so the next update finds no edit. A slider dragged on a fitted curve is keyed there as
-  on any control-key curve; the next update makes that key Catmull-Rom and propagates what that changed.
-* *Slider drags*: a shape-key value at the current frame that differs from its curve there (and from the
-  snapshot, so a not-yet-re-evaluated value never counts) is an edit at that frame: it propagates, and the
-  dragged and propagated values are keyed there, as auto-keying would.
-* *Refused edits*: an edit of a locked region is left as the animator made it and reported (panel and header),
-  with *Unlock* and *Revert* offered (``orthoface.resolve_refused_edit``); edits of other regions still propagate.
+* *Refused edits*: an edit of a locked region is left as made and reported (panel and header), with *Unlock* and
+  *Revert* offered (``orthoface.resolve_refused_edit``); edits of other regions still propagate.
 * *Never*: reacting to playback or frame changes (the handler skips updates where the frame moved), to its own
   writes (a guard, and the caches already hold what it wrote), touching a locked region, a traceback from a
   handler (errors become the status message), or a handler or modal left behind (stop, file load, unregister).
 * *Undo*: ``undo_post`` / ``redo_post`` re-sync the snapshot with the curves as the undo left them, so nothing
-  propagates again.
+  propagates again; a refused edit the undo or redo left in a locked region stays refused (and revertable).
 """
 
 import contextlib
-import uuid
-from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 from bpy.props import EnumProperty, StringProperty
 
-from .. import props, schema
-from ..core import catmull_rom, live_edits, storage
-from ..core import curves as key_curves
-from . import blend_data, key_memory
-from . import curves as curves_ops
-from . import model as model_ops
-from .base import (
-    ModelError,
-    ModelProperty,
-    OrthoFaceOperator,
-    find_model_object,
-    model_objects,
-    projected_model_poll,
-)
+from .. import props
+from ..core import live_edits
+from . import blend_data, model_data, propagation, snapshot
+from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, model_objects, projected_model_poll
+from .propagation import SyncOptions, sync_model
 
-# Entry added to the snapshot group while live mode caches it: whoever rewrites the snapshot drops it.
-LIVE_TAG = "live_session"
+# The same list as propagation's: the face comparison (operators/preview.py) registers its listener here.
+PROPAGATION_LISTENERS = propagation.PROPAGATION_LISTENERS
 HEADER_ON = "Live propagation: on — Esc to stop"
 
-
-@dataclass
-class PropagationResult:
-    edited_regions: list
-    moved_regions: list
-    n_frames: int
-    method: str
-    locked: list
-    refused_regions: list = field(default_factory=list)
-    unnatural_frame: float | None = None        # a propagated frame past the naturalness threshold
-    naturalness: float = 0.0
-
-    def summary(self, model_name: str) -> str:
-        if not self.edited_regions:
-            return f"No edits on '{model_name}' since the last propagation"
-        locked = f"; locked: {', '.join(self.locked)}" if self.locked else ""
-        moved = ", ".join(self.moved_regions) or "no other region"
-        return (f"Propagated edits of {', '.join(self.edited_regions)} over {self.n_frames} frame(s) to {moved} "
-                f"({self.method}{locked})")
-
-    def warning(self, threshold: float | None) -> str:
-        if self.unnatural_frame is None:
-            return ""
-        return (f"Frame {self.unnatural_frame:g} is outside the training motion after propagation "
-                f"(naturalness {self.naturalness:.1f} > {threshold:.1f})")
-
-
-@dataclass
-class LiveState:
-    """What live mode keeps in memory for one model object between updates (rows: the take's gap-free frames)."""
-
-    build: tuple                 # (model token, projection token): a rebuild or re-projection invalidates it
-    tag: str                     # the tag set in the stored snapshot group
-    frames: np.ndarray           # (F,) Blender frame of each row
-    stored_rows: np.ndarray      # (F,) row of each in the stored snapshot (which also has gap frames)
-    snapshot: np.ndarray         # (F, K) slider values as last written
-    current: np.ndarray          # (F, K) the curves' values
-    dense: list                  # per component: flat float32 co buffer of a key-per-frame curve, else None
-    spare: list                  # per component: the buffer the next read goes into (swapped on change)
-    sparse: list                 # per component: (co, codes, handles) of a control-key curve, else None
-    bezier: np.ndarray           # (K,) a dense curve with Bézier keys (handles recalculated after a write)
-    block_index: np.ndarray      # (K,) index of each component's key block in key.key_blocks
-    animator_edits: np.ndarray | None = None   # (F, K) weights the animator changed (read when first needed)
-    animator_edits_stored: bool = True         # whether the stored record matches it row for row
-
-
-_states: dict[int, LiveState] = {}
 _status: dict[str, dict] = {}   # model object name -> {"message", "refused", "warning"}
 _running = False
 _last_frame: dict[str, float] = {}
 _generation = 0                  # bumped on every stop: a modal from an older generation ends itself
 last_live_message = ""           # what live mode last did or refused, for the panel and for tests
 
-
-# ----------------------------------------------------------------------------------------------------------
-# Reading the curves
-
-def _paths(model) -> list:
-    return [blend_data.shape_key_data_path(name) for name in model.names]
-
-
-def _build_state(obj, model, key) -> LiveState:
-    """Full path: the stored snapshot and every curve sampled at the take's frames."""
-    stored = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model) \
-        if model_ops.has_projection(obj) else None
-    if stored is None:
-        raise ModelError(f"Model '{obj.name}' has no projected take: run Project Take first")
-    valid = stored["valid"].astype(bool)
-    stored_rows = np.flatnonzero(valid)
-    frames = np.asarray(stored["frames"], np.float64)[valid]
-    snapshot = model.weights_to_values(stored["weights"][valid])
-    n_rows, n_components = frames.size, model.n_components
-    current = np.empty((n_rows, n_components))
-    dense, spare, sparse = [None] * n_components, [None] * n_components, [None] * n_components
-    bezier = np.zeros(n_components, bool)
-    fcurves = blend_data.fcurve_collection(key)
-    frames32 = frames.astype(np.float32)
-    names = list(key.key_blocks.keys())
-    block_index = np.array([names.index(name) if name in names else -1 for name in model.names])
-    if (block_index < 0).any():
-        raise ModelError(f"Model '{obj.name}' lost shape keys; rebuild it")
-    for k, path in enumerate(_paths(model)):
-        fcurve = fcurves.find(path) if fcurves is not None else None
-        if fcurve is None or not len(fcurve.keyframe_points):
-            current[:, k] = key.key_blocks[block_index[k]].value
-            continue
-        buffer = np.empty(2 * len(fcurve.keyframe_points), np.float32)
-        blend_data.read_co_into(fcurve, buffer)
-        if buffer.size == 2 * n_rows and np.array_equal(buffer[0::2], frames32):
-            dense[k], spare[k] = buffer, np.empty_like(buffer)
-            current[:, k] = buffer[1::2]
-            bezier[k] = bool(np.any(blend_data.read_fcurve_interpolation(fcurve)
-                                    == blend_data.interpolation_code("BEZIER")))
-        else:
-            sparse[k] = blend_data.read_key_shape(fcurve)
-            current[:, k] = blend_data.sample_fcurve(fcurve, frames)
-    # The stored snapshot is float64 weights; where it agrees with the curves within the tolerance, take the
-    # curves' exact values, so the exact first pass of each update finds only real edits.
-    agrees = ~live_edits.changed_values(snapshot, current)
-    snapshot = np.where(agrees, current, snapshot)
-    tag = uuid.uuid4().hex
-    blend_data.set_stored_tag(obj, schema.SNAPSHOT_KEY, LIVE_TAG, tag)
-    return LiveState((str(obj.get(schema.TOKEN_KEY, "")), str(obj.get(schema.PROJECTION_TOKEN_KEY, ""))), tag,
-                     frames, stored_rows, snapshot, current, dense, spare, sparse, bezier, block_index)
-
-
-def _state_is_current(obj, state: LiveState | None) -> bool:
-    return (state is not None
-            and state.build == (str(obj.get(schema.TOKEN_KEY, "")), str(obj.get(schema.PROJECTION_TOKEN_KEY, "")))
-            and blend_data.stored_tag(obj, schema.SNAPSHOT_KEY, LIVE_TAG) == state.tag)
-
-
-def _shape_differs(a, b) -> bool:
-    return any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-
-
-def _read_changes(state: LiveState, model, key, fitted_columns: np.ndarray) -> np.ndarray | None:
-    """Incremental path: rows whose curve values changed since the last update (``state.current`` updated), or
-    None when a curve changed in a way only the full path handles (a key count or key frame changed on a per-frame
-    curve, a curve appeared or lost its keys, a key dragged past another).
-
-    Every curve is compared with its cached keys straight from Blender's memory (:mod:`operators.key_memory`,
-    about 2.5 ns a key, no copy), so an edit made any way (Graph Editor, slider, a script setting keys through
-    RNA) is found on the update it causes. A per-frame curve's changed keys are its changed rows. A control-key
-    curve is compared whole; when it changed, the moved keys of a fitted curve (``fitted_columns``) first get
-    their Catmull-Rom handles back (the moved key and its neighbours: Fix Curves, locally), then only the frames
-    between the first and last key that differ (:func:`core.curves.rewritten_span`) are resampled."""
-    fcurves = blend_data.fcurve_collection(key)
-    if fcurves is None:
-        return None
-    changed = []
-    for k, path in enumerate(_paths(model)):
-        fcurve = fcurves.find(path)
-        if state.dense[k] is not None:
-            if fcurve is None or 2 * len(fcurve.keyframe_points) != state.dense[k].size:
-                return None
-            keys = _changed_dense_keys(state, k, fcurve)
-            if keys is None:
-                return None
-            if keys.size:
-                state.current[keys, k] = state.dense[k][2 * keys + 1]
-                changed.append(keys)
-        elif state.sparse[k] is not None:
-            if fcurve is None or not len(fcurve.keyframe_points):
-                return None
-            rows = _changed_sparse_rows(state, k, fcurve, bool(np.isin(k, fitted_columns)))
-            if rows is None:
-                return None
-            changed.append(rows)
-        elif fcurve is not None and len(fcurve.keyframe_points):
-            return None                                      # a curve appeared
-    return np.unique(np.concatenate(changed)) if changed else np.zeros(0, int)
-
-
-def _changed_dense_keys(state: LiveState, k: int, fcurve) -> np.ndarray | None:
-    """Keys of per-frame curve ``k`` whose value changed (its cached ``co`` buffer updated), None if one moved in
-    time."""
-    view = key_memory.records(fcurve)
-    if view is None:                                         # no memory view: read through RNA as before
-        buffer = blend_data.read_co_into(fcurve, state.spare[k])
-        keys = live_edits.changed_keys(state.dense[k], buffer)
-        if keys is not None and keys.size:
-            state.dense[k], state.spare[k] = buffer, state.dense[k]
-        return keys
-    keys = np.flatnonzero(view["co_bits"] != state.dense[k].view(np.uint64))
-    if keys.size:
-        co = view["co"][keys]
-        cached = state.dense[k].reshape(-1, 2)
-        if np.any(co[:, 0] != cached[keys, 0]):
-            return None
-        cached[keys, 1] = co[:, 1]
-    return keys
-
-
-def _read_shape(fcurve):
-    view = key_memory.records(fcurve)
-    return blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
-
-
-def _changed_sparse_rows(state: LiveState, k: int, fcurve, fitted: bool) -> np.ndarray | None:
-    """Rows where control-key curve ``k`` now plays differently (caches updated); for a fitted curve, moved keys
-    get their Catmull-Rom handles first."""
-    old, view = state.sparse[k], key_memory.records(fcurve)
-    if view is not None and key_memory.matches_shape(view, old):
-        return np.zeros(0, int)                              # compared in place: nothing copied
-    shape = blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
-    if not _shape_differs(shape, old):
-        return np.zeros(0, int)
-    if np.any(np.diff(shape[0][:, 0]) <= 0):
-        fcurve.update()                                      # a key dragged past another: sort, then start over
-        return None
-    if fitted:
-        first, last = key_curves.differing_keys(old, shape)
-        stale, left, right = catmull_rom.handles_to_fix_between(shape[0][:, 0], shape[0][:, 1], shape[2][:, 2:],
-                                                                shape[2][:, :2], first, last,
-                                                                curves_ops.PARAMETERISATION)
-        stale = np.union1d(stale, _not_free(fcurve, shape, first, last))
-        if stale.size:
-            _, left, right = catmull_rom.handles_to_fix_between(shape[0][:, 0], shape[0][:, 1], shape[2][:, 2:],
-                                                                shape[2][:, :2], first, last,
-                                                                curves_ops.PARAMETERISATION, tolerance=-1.0)
-            lo = max(first - 1, 0)
-            key_memory.set_handles(fcurve, stale, left[stale - lo], right[stale - lo])
-            shape = _read_shape(fcurve)
-    low, high = key_curves.rewritten_span(old, shape)
-    window = np.arange(np.searchsorted(state.frames, low, side="left"),
-                       np.searchsorted(state.frames, high, side="right"))
-    values = key_memory.sample_shape(fcurve, shape, state.frames[window])
-    rows = window[values != state.current[window, k]]
-    state.current[rows, k] = values[values != state.current[window, k]]
-    state.sparse[k] = shape
-    return rows
-
-
-def _not_free(fcurve, shape, first: int, last: int) -> np.ndarray:
-    """Keys ``first - 1``..``last + 1`` whose handles are not FREE (a key inserted by a slider drag: Blender would
-    recalculate its handles)."""
-    view = key_memory.records(fcurve)
-    lo, hi = max(first - 1, 0), min(last + 1, len(shape[0]) - 1)
-    free = blend_data.handle_type_code("FREE")
-    if view is None:
-        left, right = blend_data.read_fcurve_handle_types(fcurve)
-    else:
-        left, right = view["handle_left_type"], view["handle_right_type"]
-    index = np.arange(lo, hi + 1)
-    return index[(left[index] != free) | (right[index] != free)]
-
-
-def _frame_row(state: LiveState, frame: float) -> int | None:
-    row = int(np.searchsorted(state.frames, frame - 1e-3))
-    return row if row < state.frames.size and abs(state.frames[row] - frame) <= 1e-3 else None
-
-
-def _slider_drag(state: LiveState, model, key, frame: float, locked_columns: np.ndarray):
-    """``(row, columns, values)`` of shape keys dragged away from their curve at ``frame`` (or None), and the
-    (K,) bool mask of locked sliders dragged (:func:`core.live_edits.dragged_sliders`)."""
-    row = _frame_row(state, frame)
-    if row is None:
-        return None, np.zeros(model.n_components, bool)
-    values = blend_data.key_block_values(key).astype(np.float64)[state.block_index]
-    low, high = blend_data.key_block_ranges(key)
-    columns, locked_drag = live_edits.dragged_sliders(values, state.current[row], state.snapshot[row],
-                                                      low[state.block_index], high[state.block_index],
-                                                      locked_columns)
-    return (row, columns, values[columns]) if columns.size else None, locked_drag
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Propagating and writing
-
-def _write(obj, model, key, state: LiveState, live: live_edits.LiveEdit, drag) -> None:
-    """Key what ``live`` says changed (and the dragged values) and update the caches and the stored snapshot.
-
-    Per-frame curves get their changed keys set. A fitted region (``curves.fitted_regions``) gets control keys:
-    :func:`operators.curves.write_control_keys` keeps its keys outside the written span and refits the span within
-    the fit's tolerance; the snapshot then takes what its curves now play (:func:`_take_rewritten`). Any other
-    control-key curve (the animator's own keys) gets keys added on the written frames, its other keys kept."""
-    written, values = (live.written, live.values) if drag is None else live_edits.with_drag(live, *drag)
-    dragged_columns = np.zeros(model.n_components, bool)
-    if drag is not None:
-        dragged_columns[drag[1]] = True
-    fcurves = blend_data.fcurve_collection(key, create=True)
-    paths = _paths(model)
-    fitted = _control_key_regions(obj, model, state)
-    refit, resampled = {}, []
-    for column in np.flatnonzero(written.any(axis=0)):
-        rows = live.rows[written[:, column]]
-        column_values = values[written[:, column], column]
-        path = paths[column]
-        fcurve = fcurves.find(path) or blend_data.ensure_fcurve(key, path, 0, model_ops.component_region(
-            model.names[column]))
-        region = model_ops.component_region(model.names[column])
-        if state.dense[column] is not None:
-            blend_data.set_key_values(fcurve, state.dense[column], rows, column_values,
-                                      recalc_handles=bool(state.bezier[column]))
-        elif region in fitted and not dragged_columns[model.region_components[region]].any():
-            refit.setdefault(region, []).append(rows)        # written below, the region's curves together
-        else:
-            # The animator's own control keys (or a slider dragged on a fitted curve: its key): add keys, never
-            # rewrite the others.
-            blend_data.insert_keys(fcurve, state.frames[rows], column_values)
-            resampled.append((column, fcurve))
-    state.current[live.rows] = values
-    state.snapshot[live.rows] = live.snapshot
-    if drag is not None:
-        state.snapshot[drag[0], drag[1]] = drag[2]
-    stored_rows = [live.rows]
-    for region, rows in refit.items():
-        span = np.concatenate(rows)
-        columns = model.region_components[region]
-        try:
-            curves_ops.write_control_keys(obj, region, state.frames, _column_block(state.current, columns),
-                                          float(state.frames[span.min()]), float(state.frames[span.max()]),
-                                          shapes=[state.sparse[c] for c in columns])
-        except ValueError as error:
-            raise ModelError(f"Cannot write the {region} curves as control keys: {error}") from error
-        stored_rows.append(_take_rewritten(state, fcurves, paths, columns, np.unique(span)))
-    full_store = bool(resampled)
-    for column, fcurve in resampled:
-        # A control-key curve with new keys plays differently between them: what it now plays is ours. On a
-        # fitted curve the cached keys stay as they were, so the next update finds the new key and makes it
-        # Catmull-Rom (with its neighbours), and propagates what that changes.
-        state.current[:, column] = state.snapshot[:, column] = blend_data.sample_fcurve(fcurve, state.frames)
-        if model_ops.component_region(model.names[column]) not in fitted:
-            state.sparse[column] = _read_shape(fcurve)
-    rows = np.unique(np.concatenate(stored_rows))
-    sigma = model.standard_deviations
-    if full_store or not blend_data.update_stored_rows(obj, schema.SNAPSHOT_KEY, "weights", state.stored_rows[rows],
-                                                       state.snapshot[rows] * sigma):
-        _store_snapshot(obj, model, state)
-        return np.arange(state.frames.size)
-    return rows
-
-
-def _column_block(values: np.ndarray, columns: np.ndarray) -> np.ndarray:
-    """``values[:, columns]``, as a view (no copy of the whole take) when the columns are consecutive."""
-    columns = np.asarray(columns)
-    if columns.size and np.array_equal(columns, np.arange(columns[0], columns[0] + columns.size)):
-        return values[:, columns[0]:columns[0] + columns.size]
-    return values[:, columns]
-
-
-def _fitted_columns(obj, model) -> np.ndarray:
-    regions = [r for r in curves_ops.fitted_regions(obj) if r in model.region_components]
-    return np.concatenate([model.region_components[r] for r in regions]) if regions else np.zeros(0, int)
-
-
-def _control_key_regions(obj, model, state: LiveState) -> set:
-    """Fitted regions whose curves all hold control keys (not one key per frame): propagation writes those as
-    control keys."""
-    return {region for region in curves_ops.fitted_regions(obj) if region in model.region_components
-            and all(state.dense[c] is None for c in model.region_components[region])}
-
-
-def _take_rewritten(state: LiveState, fcurves, paths, columns, span: np.ndarray) -> np.ndarray:
-    """After we rewrote ``columns``' control keys for the values set on rows ``span``: the caches take what the
-    curves now play, and the snapshot moves with our rewrite (:func:`core.catmull_rom.baseline_after_rewrite`:
-    where the curves held the snapshot, it becomes what they play, so the next update finds no edit). Only the
-    span and the frames between the first and the last key that changed (:func:`core.curves.rewritten_span`)
-    are resampled. Returns the rows that changed."""
-    changed = []
-    for column in columns:
-        fcurve = fcurves.find(paths[column])
-        shape = _read_shape(fcurve)
-        low, high = key_curves.rewritten_span(state.sparse[column], shape)
-        window = np.union1d(span, np.arange(np.searchsorted(state.frames, low, side="right"),
-                                            np.searchsorted(state.frames, high, side="left")))
-        after = key_memory.sample_shape(fcurve, shape, state.frames[window])
-        rows = window[after != state.current[window, column]]
-        after = after[after != state.current[window, column]]
-        state.snapshot[rows, column] = catmull_rom.baseline_after_rewrite(
-            state.snapshot[rows, column], state.current[rows, column], after)
-        state.current[rows, column] = after
-        state.sparse[column] = shape
-        changed.append(rows)
-    return np.concatenate(changed)
-
-
-def _store_snapshot(obj, model, state: LiveState) -> None:
-    stored = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
-    weights = stored["weights"].copy()
-    weights[state.stored_rows] = state.snapshot * model.standard_deviations
-    blend_data.store_arrays(obj, schema.SNAPSHOT_KEY, {"frames": stored["frames"], "valid": stored["valid"],
-                                                       "weights": weights})
-    blend_data.set_stored_tag(obj, schema.SNAPSHOT_KEY, LIVE_TAG, state.tag)
-
-
-def _show_current_frame(key, state: LiveState, frame: float) -> None:
-    """Set the sliders to the curves' values at ``frame`` (what re-evaluating the animation would do), so the
-    next update does not take the values we just keyed for a drag."""
-    row = _frame_row(state, frame)
-    if row is None:
-        return
-    values = blend_data.key_block_values(key).copy()
-    low, high = blend_data.key_block_ranges(key)
-    wanted = np.clip(state.current[row], low[state.block_index], high[state.block_index]).astype(np.float32)
-    if np.array_equal(values[state.block_index], wanted):
-        return
-    values[state.block_index] = wanted
-    key.key_blocks.foreach_set("value", values)
-
-
-def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool = False,
-               curves_touched: bool = True, fix_curves: bool = False) -> PropagationResult:
-    """Detect and propagate the edits on model object ``obj`` (see the module docstring). ``incremental`` uses
-    the cached state when it is valid; ``curves_touched`` False (the depsgraph update did not touch the action:
-    a slider drag) skips reading the curves; ``refuse_raises`` makes a locked region's edit a ModelError (the
-    Propagate Edits button: nothing is changed then) instead of a refusal left as made (live mode);
-    ``fix_curves`` (live mode) first recomputes the handles of moved control keys (Fix Curves)."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
-    state = _states.get(obj.session_uid) if incremental else None
-    rows = None
-    if _state_is_current(obj, state):
-        # Moved control keys of a fitted curve are made Catmull-Rom again (the moved key and its neighbours get
-        # new handles) as they are found, so exactly the frames the spline changed on propagate.
-        fitted = _fitted_columns(obj, model) if fix_curves else np.zeros(0, int)
-        rows = _read_changes(state, model, key, fitted) if curves_touched else np.zeros(0, int)
-    if rows is None:
-        if fix_curves:
-            curves_ops.fix_control_curves(obj)
-        state = _build_state(obj, model, key)
-    _states[obj.session_uid] = state
-    settings = obj.orthoface
-    locked = props.locked_regions(obj)
-    locked_columns = live_edits.locked_columns(model, locked)
-    frame = None if scene is None else scene.frame_current + scene.frame_subframe
-    drag, locked_drag = (None, None) if frame is None else _slider_drag(state, model, key, frame, locked_columns)
-    if drag is not None:
-        state.current[drag[0], drag[1]] = drag[2]
-        rows = None if rows is None else np.union1d(rows, [drag[0]])
-    dense_columns = np.flatnonzero([buffer is not None for buffer in state.dense])
-    live = live_edits.propagate_edits(model, state.snapshot, state.current, locked=locked, method=settings.method,
-                                      strength=settings.strength, falloff=settings.edit_falloff,
-                                      frames=state.frames, rows=rows, falloff_columns=dense_columns)
-    refused = live_edits.pending_refusals(model, state.snapshot, state.current, locked, locked_drag)
-    if refused and refuse_raises:
-        raise ModelError(f"region '{refused[0]}' is both edited and locked: unlock it or undo its edit")
-    touched = live.rows[live.written.any(axis=1)] if live.rows.size else live.rows
-    if drag is not None:
-        touched = np.union1d(touched, [drag[0]])
-    before_touched = state.snapshot[touched].copy() if model.naturalness_threshold is not None else None
-    _refuse_undisplayable(obj, model, state, live)
-    written_rows = live.rows
-    if live.written.any() or drag is not None:
-        _record_animator_edits(obj, state, live.rows if drag is None else np.union1d(live.rows, [drag[0]]))
-        written_rows = _write(obj, model, key, state, live, drag)
-        obj[schema.EDITED_KEY] = True
-    if live.rows.size or drag is not None:
-        # The viewport shows the curves as keyed (only the rows written can need wider sliders).
-        model_ops.widen_sliders(key, model.names, state.current[written_rows])
-    if live.written.any() or drag is not None:
-        if frame is not None:
-            _show_current_frame(key, state, frame)
-        for listener in PROPAGATION_LISTENERS:
-            listener(obj)
-    elif live.rows.size:
-        state.snapshot[live.rows] = live.snapshot            # sub-tolerance residue learnt
-    result = PropagationResult(live.edited_regions, live.moved_regions, live.n_edited_frames, settings.method,
-                               locked, refused)
-    if before_touched is not None:
-        # Warn when the edit and its propagation take a frame past the threshold (or further past it).
-        worst = live_edits.naturalness_warning(model, before_touched, state.current[touched], state.frames[touched])
-        if worst is not None:
-            result.unnatural_frame, result.naturalness = worst
-    return result
-
-
-def _refuse_undisplayable(obj, model, state: LiveState, live: live_edits.LiveEdit) -> None:
-    """ModelError, before anything is written, when the edit or its propagation would key a value no slider can
-    show (past ±10 σ): the viewport would clamp it and the bake would not be what the animator sees. The cached
-    state is dropped, so the edit is found (and refused) again until it is undone or made smaller."""
-    if not live.rows.size:
-        return
-    changed = live.values != state.snapshot[live.rows]
-    try:
-        model_ops.check_displayable(np.where(changed, live.values, 0.0), model.names, state.frames[live.rows])
-    except ModelError:
-        _states.pop(obj.session_uid, None)
-        raise
-
-
-# Called with the model object after every propagation that wrote curves (e.g. the face comparison refreshing
-# its "edit only" panel, operators/preview.py). A listener never raises.
-PROPAGATION_LISTENERS: list = []
-
-
-def _record_animator_edits(obj, state: LiveState, rows: np.ndarray) -> None:
-    """Remember which weights the animator changed on ``rows`` (before propagation moves the others) and count the
-    propagations: what the face comparison's "edit only" panel shows (operators/preview.py). Kept in memory per
-    live state and written row by row into the stored record (O(rows)), whole only when that record is missing."""
-    if state.animator_edits is None:
-        try:
-            stored = blend_data.load_arrays(obj, schema.ANIMATOR_EDITS_KEY)
-        except ValueError:                  # damaged: start the record afresh rather than refuse to propagate
-            stored = None
-        shape = state.current.shape
-        fits = stored is not None and {"edited", "frames"} <= set(stored) and stored["edited"].shape == shape \
-            and np.array_equal(stored["frames"], state.frames)
-        state.animator_edits = stored["edited"].astype(bool) if fits else np.zeros(shape, bool)
-        if not fits:
-            state.animator_edits_stored = False
-    rows = np.asarray(rows, int)
-    state.animator_edits[rows] |= live_edits.changed_values(state.snapshot[rows], state.current[rows])
-    if not (state.animator_edits_stored and blend_data.update_stored_rows(
-            obj, schema.ANIMATOR_EDITS_KEY, "edited", rows, state.animator_edits[rows])):
-        blend_data.store_arrays(obj, schema.ANIMATOR_EDITS_KEY, {"frames": np.asarray(state.frames),
-                                                                 "edited": state.animator_edits})
-        state.animator_edits_stored = True
-    obj[schema.PROPAGATION_COUNT_KEY] = int(obj.get(schema.PROPAGATION_COUNT_KEY, 0)) + 1
-
-
-def propagate_model_edits(obj) -> PropagationResult:
-    """The Propagate Edits button: the full path; raises ModelError, having changed nothing, when there is
-    nothing to compare against or a locked region was edited."""
-    return sync_model(obj, incremental=False, refuse_raises=True)
-
-
-def curves_differ_from_snapshot(obj) -> bool:
-    """Whether ``obj``'s curves hold edits not propagated yet (the full path's read; changes nothing stored
-    but the snapshot tag)."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
-    if key is None:
-        return False
-    state = _build_state(obj, model, key)
-    _states[obj.session_uid] = state
-    return bool(live_edits.changed_values(state.snapshot, state.current).any())
-
-
-def resync_snapshot(obj) -> None:
-    """Make the snapshot equal to the curves as they are (after an undo or redo): nothing propagates again."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
-    if key is None or not model_ops.has_projection(obj):
-        _states.pop(obj.session_uid, None)
-        return
-    state = _build_state(obj, model, key)
-    state.snapshot = state.current.copy()
-    _store_snapshot(obj, model, state)
-    _states[obj.session_uid] = state
-
-
-class ORTHOFACE_OT_propagate_edits(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Spread your edits of some regions' blendshape curves to the rest of the face (locked regions never
-    move), using the model's propagation method, strength and edit falloff"""
-    bl_idname = "orthoface.propagate_edits"
-    bl_label = "Propagate Edits"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return projected_model_poll(cls, context)
-
-    def run(self, context):
-        obj = find_model_object(context, self.model)
-        result = propagate_model_edits(obj)
-        warning = result.warning(model_ops.get_model(obj).naturalness_threshold)
-        if warning:
-            self.report({'WARNING'}, warning)
-        self.report({'INFO'}, result.summary(obj.name))
-        return {'FINISHED'}
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -639,10 +69,10 @@ def current_naturalness(obj) -> tuple[float, float | None] | None:
     """``(Mahalanobis distance of the sliders' weights now, the model's threshold)`` for the Weights panel;
     None without a readable model."""
     try:
-        model = model_ops.get_model(obj)
+        model = model_data.get_model(obj)
     except ModelError:
         return None
-    key = model_ops.model_key(obj)
+    key = model_data.model_key(obj)
     if key is None:
         return None
     names = list(key.key_blocks.keys())
@@ -664,7 +94,7 @@ def stop_live(scene) -> None:
     if getattr(scene, "orthoface", None) is not None:
         scene.orthoface.live_propagation = False
     _generation += 1
-    _states.clear()
+    snapshot.states.clear()
     _status.clear()
     last_live_message = "Live propagation off"
 
@@ -675,7 +105,7 @@ def _touched_models(depsgraph) -> list:
     touched = {update.id.original for update in depsgraph.updates}
     found = []
     for obj in model_objects():
-        key = model_ops.model_key(obj)
+        key = model_data.model_key(obj)
         action = key.animation_data.action if key is not None and key.animation_data else None
         action_touched = action is not None and action in touched
         if key in touched or action_touched:
@@ -715,8 +145,8 @@ def _propagate_live_edits(scene, depsgraph) -> None:
         return                           # a frame change or playback: the sliders follow the curves, no edit
     for obj, curves_touched in _touched_models(depsgraph):
         try:
-            result = sync_model(obj, scene, curves_touched=curves_touched, fix_curves=True)
-            threshold = model_ops.get_model(obj).naturalness_threshold
+            result = sync_model(obj, scene, SyncOptions(curves_touched=curves_touched, fix_curves=True))
+            threshold = model_data.get_model(obj).naturalness_threshold
         except ModelError as error:
             last_live_message = f"Live propagation skipped '{obj.name}': {error}"
             _status[obj.name] = {"message": last_live_message, "refused": [], "warning": ""}
@@ -752,12 +182,12 @@ def undo_redo_resync(scene) -> None:
     """``undo_post`` / ``redo_post``: the curves are what the undo restored; make the snapshot match them, but for
     the locked regions (see :func:`_resync_keeping_refusals`)."""
     global last_live_message
-    _states.clear()
+    snapshot.states.clear()
     if not is_live(scene):
         return
     try:
         for obj in model_objects():
-            if model_ops.has_projection(obj):
+            if model_data.has_projection(obj):
                 _resync_keeping_refusals(obj)
         _last_frame[scene.name] = scene.frame_current + scene.frame_subframe
     except Exception as error:  # noqa: BLE001 -- never raise into Blender from a handler
@@ -770,19 +200,19 @@ def _resync_keeping_refusals(obj) -> None:
     the locked regions. Propagation never writes a locked region, so where its curves differ from the snapshot the
     undo or redo restored, that is a refused edit (a redo can bring one back): it stays refused, and *Revert to
     Snapshot* reverts it. The status follows: a refusal the undo took back is no longer offered."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
+    model = model_data.get_model(obj)
+    key = model_data.model_key(obj)
     if key is None:
-        _states.pop(obj.session_uid, None)
+        snapshot.states.pop(obj.session_uid, None)
         return
-    state = _build_state(obj, model, key)
+    state = snapshot.build_state(obj, model, key)
     locked = props.locked_regions(obj)
     columns = live_edits.locked_columns(model, locked)
-    snapshot = state.current.copy()
-    snapshot[:, columns] = state.snapshot[:, columns]
-    state.snapshot = snapshot
-    _store_snapshot(obj, model, state)
-    _states[obj.session_uid] = state
+    baseline = state.current.copy()
+    baseline[:, columns] = state.snapshot[:, columns]
+    state.snapshot = baseline
+    snapshot.store_snapshot(obj, model, state)
+    snapshot.states[obj.session_uid] = state
     refused = live_edits.pending_refusals(model, state.snapshot, state.current, locked)
     entry = _status.get(obj.name)
     if refused or entry is not None:
@@ -799,7 +229,7 @@ def file_loaded() -> None:
     """``load_post``: a file opens with live mode off and no state from the previous file."""
     global _generation
     _generation += 1
-    _states.clear()
+    snapshot.states.clear()
     _status.clear()
     _last_frame.clear()
     for scene in bpy.data.scenes:
@@ -904,15 +334,15 @@ class ORTHOFACE_OT_resolve_refused_edit(OrthoFaceOperator, ModelProperty, bpy.ty
 
     def run(self, context):
         obj = find_model_object(context, self.model)
-        model = model_ops.get_model(obj)
+        model = model_data.get_model(obj)
         if self.region not in model.region_components:
             raise ModelError(f"Model '{obj.name}' has no region '{self.region}'")
         if self.action == 'UNLOCK':
             setattr(obj.orthoface, f"lock_{self.region}", False)
-            result = sync_model(obj, context.scene, incremental=False)      # a held slider drag counts too
+            result = sync_model(obj, context.scene, SyncOptions(incremental=False))  # a held drag counts too
             self.report({'INFO'}, f"Unlocked {self.region}; {result.summary(obj.name)}")
         else:
-            reverted = revert_region(obj, self.region, context.scene)
+            reverted = propagation.revert_region(obj, self.region, context.scene)
             self.report({'INFO'}, f"Reverted {self.region} on {reverted} frame(s) to the snapshot")
         entry = _status.get(obj.name)
         if entry is not None:
@@ -920,22 +350,7 @@ class ORTHOFACE_OT_resolve_refused_edit(OrthoFaceOperator, ModelProperty, bpy.ty
         return {'FINISHED'}
 
 
-def revert_region(obj, region: str, scene=None) -> int:
-    """Write the snapshot's values back into ``region``'s curves where they differ, and the sliders back to the
-    curves at ``scene``'s frame (a refused slider drag); returns the frames reverted."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
-    state = _build_state(obj, model, key)
-    revert = live_edits.revert_edit(model, state.snapshot, state.current, region)
-    if revert is not None:
-        _write(obj, model, key, state, revert, None)
-    if scene is not None:
-        _show_current_frame(key, state, scene.frame_current + scene.frame_subframe)
-    _states[obj.session_uid] = state
-    return 0 if revert is None else int(revert.rows.size)
-
-
-classes = (ORTHOFACE_OT_propagate_edits, ORTHOFACE_OT_live_propagation, ORTHOFACE_OT_resolve_refused_edit)
+classes = (ORTHOFACE_OT_live_propagation, ORTHOFACE_OT_resolve_refused_edit)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 _HANDLERS = (
     (bpy.app.handlers.depsgraph_update_post, _live_update_handler),
@@ -965,6 +380,7 @@ def unregister():
     global _generation
     _remove_handlers()
     _generation += 1                     # a running modal ends at its next event
-    _states.clear()
+    snapshot.states.clear()
     _status.clear()
     _unregister_classes()
+

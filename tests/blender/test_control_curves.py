@@ -18,7 +18,7 @@ TOL_M = 1e-6              # metres: residuals are stored as float32
 
 @pytest.fixture
 def curves_ops(addon):
-    return sys.modules[addon.__name__ + ".operators.curves"]
+    return sys.modules[addon.__name__ + ".operators.control_curves"]
 
 
 @pytest.fixture

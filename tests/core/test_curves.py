@@ -156,6 +156,25 @@ def test_mixed_segments_each_take_their_own_path(monkeypatch):
     np.testing.assert_allclose(fast, bezier_values(*args), rtol=0, atol=1e-9)
 
 
+def test_merged_keys_replace_old_keys_on_their_frames_and_come_out_sorted():
+    from core.curves import merge_keys
+    frames, values, codes = merge_keys([1.0, 2.0, 5.0], [10.0, 20.0, 50.0], np.array([1, 1, 1], np.uint8),
+                                       [5.00001, 3.0], [-5.0, -3.0], np.array([0, 2], np.uint8))
+    assert frames.tolist() == [1.0, 2.0, 3.0, 5.00001]          # 5.00001 replaced 5.0 (same frame to 1e-4)
+    assert values.tolist() == [10.0, 20.0, -3.0, -5.0]
+    assert codes.tolist() == [1, 1, 2, 0] and codes.dtype == np.uint8
+
+
+def test_merging_into_no_keys_or_nothing_new():
+    from core.curves import merge_keys
+    frames, values, _ = merge_keys([], [], np.zeros(0, np.uint8), [2.0, 1.0], [2.0, 1.0], np.ones(2, np.uint8))
+    assert frames.tolist() == [1.0, 2.0] and values.tolist() == [1.0, 2.0]
+    frames, values, _ = merge_keys([1.0, 3.0], [1.0, 3.0], np.ones(2, np.uint8), [], [], np.zeros(0, np.uint8))
+    assert frames.tolist() == [1.0, 3.0] and values.tolist() == [1.0, 3.0]
+    frames, _, _ = merge_keys([1.0, 1.5], [0.0, 0.0], np.ones(2, np.uint8), [1.49999], [9.0], np.ones(1, np.uint8))
+    assert frames.tolist() == [1.0, 1.49999]               # 1.49999 is 1.5 to 4 decimals: replaces it
+
+
 def _shape(frames, values, codes=None, handles=None):
     frames, values = np.asarray(frames, float), np.asarray(values, float)
     codes = np.full(frames.size, 2, np.uint8) if codes is None else np.asarray(codes, np.uint8)
@@ -178,14 +197,6 @@ def test_rewritten_span_is_bounded_by_the_identical_keys_at_either_end():
     first = _shape([0, 10, 20, 30, 40, 50], [9, 1, 2, 3, 4, 5])
     assert rewritten_span(old, first) == (-np.inf, 10.0)
     assert rewritten_span(None, old) == (-np.inf, np.inf)
-
-
-def test_merge_keys_replaces_keys_on_the_same_frame_and_sorts():
-    from core.curves import merge_keys
-    frames, values, codes = merge_keys([0.0, 10.0, 20.0], [0.0, 1.0, 2.0], [1, 1, 1], [10.00001, 5.0], [7.0, 8.0],
-                                       [0, 0])
-    assert frames.tolist() == [0.0, 5.0, 10.00001, 20.0]
-    assert values.tolist() == [0.0, 8.0, 7.0, 2.0] and codes.tolist() == [1, 0, 0, 1]
 
 
 @pytest.mark.parametrize("seed", range(3))

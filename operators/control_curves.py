@@ -18,11 +18,11 @@ invalidates it).
 own handles along, and its neighbours keep their old tangents): afterwards the curve is the Catmull-Rom spline
 through the keys as they now are, changed only from two keys before a moved key to two keys after.
 
-Propagation (:mod:`operators.live`, live mode and Propagate Edits alike) uses three of these: :func:`fitted_regions`
-says which regions hold control keys, :func:`write_control_keys` writes a fitted region's propagated values as
-control keys (refitting only the span that changed) instead of a dense patch, and live mode calls
-:func:`fix_control_curves` before diffing, so a moved key's neighbours get their Catmull-Rom handles back and
-exactly the frames the spline changed on propagate.
+Propagation (:mod:`operators.propagation`, live mode and Propagate Edits alike) uses these:
+:func:`fitted_regions` says which regions hold control keys; :func:`write_control_keys` writes a fitted region's
+propagated values as control keys (refitting only the span that changed, in O(span), every key outside it kept
+as it is) instead of a dense patch; the full path calls :func:`fix_control_curves` before reading the curves (the
+incremental path fixes the handles of the keys it finds moved, :mod:`operators.propagation`).
 """
 
 from __future__ import annotations
@@ -35,8 +35,7 @@ from bpy.props import EnumProperty, FloatProperty
 
 from .. import schema
 from ..core import catmull_rom, storage
-from . import backups, blend_data, key_memory
-from . import model as model_ops
+from . import backups, blend_data, model_data
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, projected_model_poll
 from .progress import Progress
 
@@ -99,13 +98,13 @@ class CurvesContext:
 
 def read_curves_context(context, model_name: str) -> CurvesContext:
     obj = find_model_object(context, model_name)
-    model = model_ops.get_model(obj)
-    if not model_ops.has_projection(obj):
+    model = model_data.get_model(obj)
+    if not model_data.has_projection(obj):
         raise ModelError(f"Model '{obj.name}' has no projected take: run Project Take first")
-    key = model_ops.model_key(obj)
+    key = model_data.model_key(obj)
     if key is None or key.animation_data is None or key.animation_data.action is None:
         raise ModelError(f"Model '{obj.name}' has no shape-key animation: run Project Take first")
-    snapshot = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
+    snapshot = model_data.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
     if snapshot is None:
         raise ModelError(f"Model '{obj.name}' has no weights snapshot: run Project Take again")
     missing = [n for n in model.names if blend_data.find_fcurve(key, blend_data.shape_key_data_path(n)) is None]
@@ -209,7 +208,7 @@ def write_curve(key, name: str, key_frames, key_values) -> None:
     left, right = catmull_rom.bezier_handles(key_frames, key_values, PARAMETERISATION)
     fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path(name))
     blend_data.write_bezier_keys(fcurve, key_frames, key_values, left, right)
-    model_ops.widen_sliders(key, [name], np.asarray(key_values, np.float64)[:, None])
+    model_data.widen_sliders(key, [name], np.asarray(key_values, np.float64)[:, None])
 
 
 class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
@@ -288,8 +287,8 @@ def fix_control_curves(obj, regions=None) -> dict:
     """Recompute the handles of ``obj``'s fitted curves (``regions``: default all fitted) from their keys, so
     each is again the Catmull-Rom spline through its keys. Returns {shape key name: number of keys whose
     handles changed} for the curves that changed. Only handles are written, in bulk."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
+    model = model_data.get_model(obj)
+    key = model_data.model_key(obj)
     changed = {}
     for region in (fitted_regions(obj) if regions is None else regions):
         for c in model.region_components[region]:
@@ -350,16 +349,16 @@ def write_control_keys(obj, region: str, frames, values, start: float, end: floa
     ``end``, as control keys: keys outside the span stay exactly as they are (interpolation, handle types and
     all), the span is refitted within ``tolerance`` mm (default: the fit's) in O(span)
     (:func:`core.catmull_rom.refit_span`), and only the keys that differ are written
-    (:func:`operators.key_memory.splice_control_keys`). ``shapes``: the region's curves' key shapes as read this
-    update (default: read now). Returns the region's :class:`core.catmull_rom.RegionFit`. For propagation writing
-    into a fitted region; the caller stores its snapshot from the curves read back afterwards."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
+    (:func:`operators.blend_data.key_memory.splice_control_keys`). ``shapes``: the region's curves' key shapes as
+    read this update (default: read now). Returns the region's :class:`core.catmull_rom.RegionFit`. For
+    propagation writing into a fitted region; the caller stores its snapshot from the curves read back afterwards."""
+    model = model_data.get_model(obj)
+    key = model_data.model_key(obj)
     comps, metric = region_metric(model, region)
     frames = np.asarray(frames, np.float64)
     span = slice(int(np.searchsorted(frames, start, side="left")), int(np.searchsorted(frames, end, side="right")))
     names = [model.names[c] for c in comps]
-    model_ops.check_displayable(np.asarray(values)[span], names, frames[span])
+    model_data.check_displayable(np.asarray(values)[span], names, frames[span])
     fcurves = [blend_data.find_fcurve(key, blend_data.shape_key_data_path(name)) for name in names]
     if shapes is None:
         shapes = [_key_shape(fcurve) for fcurve in fcurves]
@@ -369,14 +368,14 @@ def write_control_keys(obj, region: str, frames, values, start: float, end: floa
                                  parameterisation=PARAMETERISATION)
     for name, fcurve, shape, curve in zip(names, fcurves, shapes, fit.curves, strict=True):
         left, right = catmull_rom.bezier_handles(curve.key_frames, curve.key_values, PARAMETERISATION)
-        key_memory.splice_control_keys(fcurve, shape, curve.key_frames, curve.key_values, left, right)
-        model_ops.widen_sliders(key, [name], np.asarray(curve.key_values, np.float64)[:, None])
+        blend_data.key_memory.splice_control_keys(fcurve, shape, curve.key_frames, curve.key_values, left, right)
+        model_data.widen_sliders(key, [name], np.asarray(curve.key_values, np.float64)[:, None])
     return fit
 
 
 def _key_shape(fcurve):
-    view = key_memory.records(fcurve)
-    return blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
+    view = blend_data.key_memory.records(fcurve)
+    return blend_data.read_key_shape(fcurve) if view is None else blend_data.key_memory.key_shape(view)
 
 
 classes = (

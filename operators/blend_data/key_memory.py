@@ -25,6 +25,8 @@ import ctypes
 
 import numpy as np
 
+from ...core import curves
+
 BEZT = np.dtype({
     "names": ["handle_left", "co", "handle_right", "interpolation", "handle_left_type", "handle_right_type",
               "easing", "back", "amplitude", "period", "co_bits"],
@@ -100,8 +102,6 @@ def matches_shape(view: np.ndarray, shape) -> bool:
 def sample_shape(fcurve, shape, frames) -> np.ndarray:
     """Values at ``frames`` of ``fcurve`` whose keys are ``shape`` (as :func:`key_shape` gives it, read this
     update): :func:`core.curves.evaluate_keys`, with Blender evaluating the frames of easing segments."""
-    from ..core import curves
-
     frames = np.asarray(frames, dtype=np.float64).ravel()
     co, codes, handles = shape
     if co.shape[0] == 0:
