@@ -21,6 +21,7 @@ from .base import (
     object_mode_poll,
     projected_model_poll,
 )
+from .progress import Progress
 from .take_data import ImportPlan, build_take, take_head, take_markers
 
 
@@ -82,10 +83,13 @@ class ORTHOFACE_OT_bake_markers(OrthoFaceOperator, ModelProperty, bpy.types.Oper
         return object_mode_poll(cls, context) and projected_model_poll(cls, context)
 
     def run(self, context):
-        bake = plan_bake(context, self.model, self.name)
-        settings = getattr(context.scene, "orthoface", None)
-        active = settings.take if settings is not None else ""
-        coll = build_take(context, bake.take)
+        with Progress(context, "Bake Markers", 2) as progress:
+            progress.step(0, "reconstructing the markers")
+            bake = plan_bake(context, self.model, self.name)
+            progress.step(1, "keying the baked take")
+            settings = getattr(context.scene, "orthoface", None)
+            active = settings.take if settings is not None else ""
+            coll = build_take(context, bake.take)
         if settings is not None:
             settings.take = active          # keep working on the source take; the bake is for export
         source = bpy.data.collections.get(bake.source)

@@ -29,6 +29,7 @@ from ..core import codec, gapfill
 from . import blend_data
 from . import model as model_ops
 from .base import OrthoFaceError, OrthoFaceOperator, TakeProperty, find_model_object, find_take, take_poll
+from .progress import Progress
 from .take_data import read_take_positions, required_markers, take_markers, take_rate, take_sample_frames
 
 METHOD_ITEMS = (
@@ -224,11 +225,19 @@ class ORTHOFACE_OT_fill_gaps(OrthoFaceOperator, TakeProperty, bpy.types.Operator
         max_gap = max(1, int(round(self.max_gap * rate))) if self.max_gap > 0 else None
         reference = [label for label in info.reference_markers if label in labels] or None
         training = model_ops.get_model(find_model_object(context)) if self.use_model else None
-        try:
-            result = gapfill.fill_gaps(positions[:, use], [labels[m] for m in use], training, self.method,
-                                       reference=reference, max_gap=max_gap, rate=rate)
-        except ValueError as error:
-            raise OrthoFaceError(f"Cannot fill the gaps of '{coll.name}': {error}") from error
+        with Progress(context, "Fill Gaps", 2) as progress:
+            progress.step(0, f"filling ({self.method.lower()})")
+            try:
+                result = gapfill.fill_gaps(positions[:, use], [labels[m] for m in use], training, self.method,
+                                           reference=reference, max_gap=max_gap, rate=rate)
+            except ValueError as error:
+                raise OrthoFaceError(f"Cannot fill the gaps of '{coll.name}': {error}") from error
+            progress.step(1, "keying the filled samples")
+            return self._key(coll, markers, records, info, frames, real, positions, previous, labels, empty,
+                             use, result, rate)
+
+    def _key(self, coll, markers, records, info, frames, real, positions, previous, labels, empty, use, result,
+             rate):
 
         now = np.zeros(previous.shape, bool)
         now[:, use] = result.filled

@@ -69,6 +69,7 @@ from .model_data import (  # noqa: F401
     slider_ranges,
     widen_sliders,
 )
+from .progress import Progress
 from .take_data import (
     read_take_positions,
     take_markers,
@@ -199,8 +200,14 @@ class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, props.BuildOptio
                                          else None, "Build Model")
 
     def run(self, context):
-        plan = plan_build(context, self.take, self.leaf_components, self.mid_components,
-                          self.root_components, self.skip_gaps)
+        with Progress(context, "Build Model", 2) as progress:
+            progress.step(0, "fitting the regions")
+            plan = plan_build(context, self.take, self.leaf_components, self.mid_components,
+                              self.root_components, self.skip_gaps)
+            progress.step(1, "writing the model object")
+            return self._write(context, plan)
+
+    def _write(self, context, plan: BuildPlan):
         take = plan.take
         name = self.name or f"{take.name} Model"
         existing = bpy.data.objects.get(name)
@@ -314,9 +321,13 @@ class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, 
         return backups.confirm_replacing(self, context, event, obj, "Project Take")
 
     def run(self, context):
-        plan = plan_projection(context, self.take, self.model)
-        kept = backups.keep_backup(plan.obj, "before Project Take")
-        write_projection(plan)
+        with Progress(context, "Project Take", 3) as progress:
+            progress.step(0, "projecting")
+            plan = plan_projection(context, self.take, self.model)
+            progress.step(1, "keeping a backup")
+            kept = backups.keep_backup(plan.obj, "before Project Take")
+            progress.step(2, "keying the weights")
+            write_projection(plan)
         if schema.EDITED_KEY in plan.obj:
             del plan.obj[schema.EDITED_KEY]
         if kept:
