@@ -350,8 +350,9 @@ def write_control_keys(obj, region: str, frames, values, start: float, end: floa
     all), the span is refitted within ``tolerance`` mm (default: the fit's) in O(span)
     (:func:`core.catmull_rom.refit_span`), and only the keys that differ are written
     (:func:`operators.blend_data.key_memory.splice_control_keys`). ``shapes``: the region's curves' key shapes as
-    read this update (default: read now). Returns the region's :class:`core.catmull_rom.RegionFit`. For
-    propagation writing into a fitted region; the caller stores its snapshot from the curves read back afterwards."""
+    read this update (default: read now). Returns the region's :class:`core.catmull_rom.RegionFit` and, per curve,
+    the frames ``(low, high)`` outside which it plays as before. For propagation writing into a fitted region; the
+    caller stores its snapshot from the curves read back afterwards."""
     model = model_data.get_model(obj)
     key = model_data.model_key(obj)
     comps, metric = region_metric(model, region)
@@ -366,11 +367,13 @@ def write_control_keys(obj, region: str, frames, values, start: float, end: floa
     tolerance = float(tolerance or curve_record(obj).get("tolerance") or 0.5)
     fit = catmull_rom.refit_span(frames, values, curves, start, end, metric, tolerance,
                                  parameterisation=PARAMETERISATION)
+    spans = []
     for name, fcurve, shape, curve in zip(names, fcurves, shapes, fit.curves, strict=True):
-        left, right = catmull_rom.bezier_handles(curve.key_frames, curve.key_values, PARAMETERISATION)
-        blend_data.key_memory.splice_control_keys(fcurve, shape, curve.key_frames, curve.key_values, left, right)
-        model_data.widen_sliders(key, [name], np.asarray(curve.key_values, np.float64)[:, None])
-    return fit
+        spans.append(blend_data.key_memory.splice_control_keys(fcurve, shape, curve.key_frames, curve.key_values,
+                                                                PARAMETERISATION))
+        low, high = np.searchsorted(curve.key_frames, spans[-1])
+        model_data.widen_sliders(key, [name], np.asarray(curve.key_values[low:high + 1], np.float64)[:, None])
+    return fit, spans
 
 
 def _key_shape(fcurve):

@@ -35,7 +35,6 @@ import numpy as np
 
 from .. import props, schema
 from ..core import catmull_rom, live_edits
-from ..core import curves as key_curves
 from ..core.model import component_region
 from . import blend_data, curve_changes, model_data, snapshot
 from . import control_curves as curves_ops
@@ -134,12 +133,12 @@ def _write(obj, model, key, state: snapshot.LiveState, live: live_edits.LiveEdit
         span = np.concatenate(rows)
         columns = model.region_components[region]
         try:
-            curves_ops.write_control_keys(obj, region, state.frames, _column_block(state.current, columns),
-                                          float(state.frames[span.min()]), float(state.frames[span.max()]),
-                                          shapes=[state.sparse[c] for c in columns])
+            _, spans = curves_ops.write_control_keys(obj, region, state.frames, _column_block(state.current, columns),
+                                                     float(state.frames[span.min()]), float(state.frames[span.max()]),
+                                                     shapes=[state.sparse[c] for c in columns])
         except ValueError as error:
             raise ModelError(f"Cannot write the {region} curves as control keys: {error}") from error
-        stored_rows.append(_take_rewritten(state, fcurves, paths, columns, np.unique(span)))
+        stored_rows.append(_take_rewritten(state, fcurves, paths, columns, np.unique(span), spans))
     full_store = bool(resampled)
     for column, fcurve in resampled:
         # A control-key curve with new keys plays differently between them: what it now plays is ours. On a
@@ -177,17 +176,16 @@ def _control_key_regions(obj, model, state: snapshot.LiveState) -> set:
             and all(state.dense[c] is None for c in model.region_components[region])}
 
 
-def _take_rewritten(state: snapshot.LiveState, fcurves, paths, columns, span: np.ndarray) -> np.ndarray:
+def _take_rewritten(state: snapshot.LiveState, fcurves, paths, columns, span: np.ndarray, spans) -> np.ndarray:
     """After we rewrote ``columns``' control keys for the values set on rows ``span``: the caches take what the
     curves now play, and the snapshot moves with our rewrite (:func:`core.catmull_rom.baseline_after_rewrite`:
     where the curves held the snapshot, it becomes what they play, so the next update finds no edit). Only the
-    span and the frames between the first and the last key that changed (:func:`core.curves.rewritten_span`)
-    are resampled. Returns the rows that changed."""
+    span and the frames each curve changed on (``spans``, as the splice reports them) are resampled. Returns the
+    rows that changed."""
     changed = []
-    for column in columns:
+    for column, (low, high) in zip(columns, spans, strict=True):
         fcurve = fcurves.find(paths[column])
         shape = curve_changes.read_shape(fcurve)
-        low, high = key_curves.rewritten_span(state.sparse[column], shape)
         window = np.union1d(span, np.arange(np.searchsorted(state.frames, low, side="right"),
                                             np.searchsorted(state.frames, high, side="left")))
         after = key_memory.sample_shape(fcurve, shape, state.frames[window])

@@ -25,7 +25,7 @@ import ctypes
 
 import numpy as np
 
-from ...core import curves
+from ...core import catmull_rom, curves
 
 BEZT = np.dtype({
     "names": ["handle_left", "co", "handle_right", "interpolation", "handle_left_type", "handle_right_type",
@@ -121,57 +121,74 @@ def sample_shape(fcurve, shape, frames) -> np.ndarray:
 _FREE, _BEZIER = "FREE", "BEZIER"
 
 
-def splice_control_keys(fcurve, old_shape, key_frames, key_values, handle_left, handle_right) -> int:
-    """Make ``fcurve`` (whose keys are ``old_shape``, :func:`key_shape`) hold the keys ``(key_frames,
-    key_values)`` with handles ``handle_left`` / ``handle_right`` ((N, 2) each, for the new keys), writing only
-    what differs, through RNA, key by key: keys on frames no longer keyed are removed, new ones inserted (BEZIER,
-    FREE handles, unselected), and a kept key whose handles change (the keys next to a rewritten span) gets the
-    new handles with FREE types. Every other key keeps all it had: its interpolation (a CONSTANT hold stays
-    CONSTANT), handle types, easing, selection. Returns the number of keys written."""
+def splice_control_keys(fcurve, old_shape, key_frames, key_values, parameterisation: str) -> tuple[float, float]:
+    """Make ``fcurve`` (whose keys are ``old_shape``, :func:`key_shape`) hold the Catmull-Rom keys ``(key_frames,
+    key_values)``, writing only what differs, through RNA, key by key: keys on frames no longer keyed are removed,
+    new ones inserted (BEZIER, FREE handles, unselected), and a kept key whose handles change (the keys next to a
+    rewritten span) gets the new handles with FREE types. Every other key keeps all it had: its interpolation (a
+    CONSTANT hold stays CONSTANT), handle types, handles, easing, selection. Only the keys from the first to the
+    last that differ are looked at (and their handles computed), so the work follows the span, not the curve.
+
+    Returns the frames ``(low, high)`` outside which the curve plays exactly as before (``(0, 0)``: nothing
+    changed; infinite on a side whose end key changed)."""
     old_co = np.asarray(old_shape[0], np.float64).astype(np.float32)
     new_co = np.column_stack([key_frames, key_values]).astype(np.float32)
-    new_left = np.asarray(handle_left, np.float64).astype(np.float32)
-    new_right = np.asarray(handle_right, np.float64).astype(np.float32)
-    old_right = np.asarray(old_shape[2][:, :2]).astype(np.float32)
-    old_left = np.asarray(old_shape[2][:, 2:]).astype(np.float32)
-    in_new = _members(old_co[:, 0], new_co[:, 0])
+    n_old, n_new = len(old_co), len(new_co)
+    n = min(n_old, n_new)
+    head = (old_co[:n, 0] == new_co[:n, 0]) & (old_co[:n, 1] == new_co[:n, 1])
+    first = int(np.argmin(head)) if not head.all() else n
+    tail = (old_co[n_old - n:, 0] == new_co[n_new - n:, 0]) & (old_co[n_old - n:, 1] == new_co[n_new - n:, 1])
+    same_tail = min(int(np.argmin(tail[::-1])) if not tail.all() else n, n - first)
+    if first == n_old == n_new:
+        return 0.0, 0.0
+    old_end, new_end = n_old - same_tail, n_new - same_tail        # the middles: [first, old_end), [first, new_end)
+    old_middle, new_middle = old_co[first:old_end], new_co[first:new_end]
+    in_new = _members(old_middle[:, 0], new_middle[:, 0])
+    is_old = _members(new_middle[:, 0], old_middle[:, 0])
     points = fcurve.keyframe_points
-    for index in np.flatnonzero(~in_new)[::-1].tolist():
+    for index in (first + np.flatnonzero(~in_new))[::-1].tolist():
         points.remove(points[index], fast=True)
-    kept_old = np.flatnonzero(in_new)
-    is_old = _members(new_co[:, 0], old_co[:, 0])
-    for frame, value in new_co[~is_old].tolist():
+    for frame, value in new_middle[~is_old].tolist():
         points.insert(frame, value, options={'FAST'})
-    if len(points) != len(new_co):
-        raise ValueError(f"splice_control_keys: the curve holds {len(points)} keys, expected {len(new_co)}")
-    # The old index of each new key (-1: inserted); both lists are sorted by frame.
-    old_index = np.full(len(new_co), -1)
-    old_index[np.flatnonzero(is_old)] = kept_old
-    has_old = old_index >= 0
-    source = np.where(has_old, old_index, 0)
-    rewritten = ~has_old | (old_co[source, 1] != new_co[:, 1])
-    # Only around what changed: the rewritten keys and where keys were removed, one key either side.
-    around = np.concatenate([np.flatnonzero(rewritten),
-                             np.searchsorted(new_co[:, 0], old_co[~in_new, 0]) - 1,
-                             np.searchsorted(new_co[:, 0], old_co[~in_new, 0])])
-    if around.size == 0:
-        return 0
-    low, high = max(int(around.min()) - 1, 0), min(int(around.max()) + 1, len(new_co) - 1)
+    if len(points) != n_new:
+        raise ValueError(f"splice_control_keys: the curve holds {len(points)} keys, expected {n_new}")
+    # Keys whose handles can change: the middle and one key either side; their handles need two more keys around.
+    low, high = max(first - 1, 0), min(new_end, n_new - 1)
+    lo, hi = max(low - 1, 0), min(high + 1, n_new - 1)
+    left, right = catmull_rom.bezier_handles(new_co[lo:hi + 1, 0].astype(np.float64),
+                                             new_co[lo:hi + 1, 1].astype(np.float64), parameterisation)
+    left, right = left[low - lo:high - lo + 1].astype(np.float32), right[low - lo:high - lo + 1].astype(np.float32)
+    # The old index of each key in [low, high] (-1: inserted).
     window = np.arange(low, high + 1)
-    differs = rewritten[window] | (old_left[source[window]] != new_left[window]).any(axis=1) | \
-        (old_right[source[window]] != new_right[window]).any(axis=1)
-    written = 0
-    for j in window[differs].tolist():
+    old_index = np.where(window < first, window, window - n_new + n_old)
+    in_middle = (window >= first) & (window < new_end)
+    middle_old = first + np.flatnonzero(in_new)                   # old indices of the kept middle keys, in order
+    middle_rank = np.cumsum(is_old) - 1                           # per new middle key: its rank among kept ones
+    position = window[in_middle] - first
+    if middle_old.size:
+        kept_rank = np.clip(middle_rank[position], 0, middle_old.size - 1)
+        old_index[in_middle] = np.where(is_old[position], middle_old[kept_rank], -1)
+    else:
+        old_index[in_middle] = -1
+    source = np.clip(old_index, 0, None)
+    rewritten = (old_index < 0) | (old_co[source, 1] != new_co[window, 1])
+    old_right, old_left = old_shape[2][source, :2].astype(np.float32), old_shape[2][source, 2:].astype(np.float32)
+    differs = rewritten | (old_left != left).any(axis=1) | (old_right != right).any(axis=1)
+    for i in np.flatnonzero(differs).tolist():
+        j = int(window[i])
         point = points[j]
-        if rewritten[j]:
+        if rewritten[i]:
             point.co = (float(new_co[j, 0]), float(new_co[j, 1]))
             point.interpolation = _BEZIER
             point.select_control_point = point.select_left_handle = point.select_right_handle = False
         point.handle_left_type = point.handle_right_type = _FREE
-        point.handle_left = (float(new_left[j, 0]), float(new_left[j, 1]))
-        point.handle_right = (float(new_right[j, 0]), float(new_right[j, 1]))
-        written += 1
-    return written
+        point.handle_left = (float(left[i, 0]), float(left[i, 1]))
+        point.handle_right = (float(right[i, 0]), float(right[i, 1]))
+    # A segment depends on its two keys: the curve changed from the key before the first written one to the key
+    # after the last (written keys at an end change the constant extrapolation beyond it too).
+    low_frame = -np.inf if low == 0 else float(new_co[low - 1, 0])
+    high_frame = np.inf if high == n_new - 1 else float(new_co[high + 1, 0])
+    return low_frame, high_frame
 
 
 def _members(values: np.ndarray, sorted_set: np.ndarray) -> np.ndarray:

@@ -206,7 +206,7 @@ def test_propagation_hook_writes_control_keys_outside_the_span_unchanged(project
     span = (frames >= 150) & (frames <= 200)
     target[span] += 0.7 * np.sin(np.linspace(0, np.pi, span.sum()))[:, None]
     old_keys = [blend_data.read_fcurve_keys(_fcurve(blend_data, obj, model.names[c]))[0] for c in comps]
-    fit = curves_ops.write_control_keys(obj, "lower_lip", frames, target, 150.0, 200.0, tolerance=0.5)
+    fit, _ = curves_ops.write_control_keys(obj, "lower_lip", frames, target, 150.0, 200.0, tolerance=0.5)
     written = _values(blend_data, obj, model, frames)[:, comps]
     _, metric = curves_ops.region_metric(model, "lower_lip")
     assert core.catmull_rom.marker_error(written - target, metric).max() <= 0.5 + 1e-6
