@@ -91,8 +91,13 @@ def _changed_sparse_rows(state: snapshot.LiveState, k: int, fcurve, fitted: bool
     """Rows where control-key curve ``k`` now plays differently (caches updated); for a fitted curve, moved keys
     get their Catmull-Rom handles first."""
     old, view = state.sparse[k], key_memory.records(fcurve)
-    if view is not None and key_memory.matches_shape(view, old):
-        return np.zeros(0, int)                              # compared in place: nothing copied
+    if view is not None:
+        words, cached = key_memory.words(view), state.sparse_words.get(k)
+        if cached is not None and cached.shape == words.shape and np.array_equal(cached, words):
+            return np.zeros(0, int)                          # the same bytes as last time: nothing copied
+        if key_memory.matches_shape(view, old):              # e.g. only a key's selection changed
+            state.sparse_words[k] = words.copy()
+            return np.zeros(0, int)
     shape = blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
     if not _shape_differs(shape, old):
         return np.zeros(0, int)
@@ -118,8 +123,19 @@ def _changed_sparse_rows(state: snapshot.LiveState, k: int, fcurve, fitted: bool
     values = key_memory.sample_shape(fcurve, shape, state.frames[window])
     rows = window[values != state.current[window, k]]
     state.current[rows, k] = values[values != state.current[window, k]]
-    state.sparse[k] = shape
+    remember_shape(state, k, fcurve, shape)
     return rows
+
+
+def remember_shape(state: snapshot.LiveState, k: int, fcurve, shape) -> None:
+    """Cache ``shape`` as control-key curve ``k``'s keys, and the bytes of its key array for the next quick
+    comparison (dropped when the memory view is off)."""
+    state.sparse[k] = shape
+    view = key_memory.records(fcurve)
+    if view is None:
+        state.sparse_words.pop(k, None)
+    else:
+        state.sparse_words[k] = key_memory.words(view).copy()
 
 
 def _not_free(fcurve, shape, first: int, last: int) -> np.ndarray:

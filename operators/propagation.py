@@ -194,7 +194,7 @@ def _take_rewritten(state: snapshot.LiveState, fcurves, paths, columns, span: np
         state.snapshot[rows, column] = catmull_rom.baseline_after_rewrite(
             state.snapshot[rows, column], state.current[rows, column], after)
         state.current[rows, column] = after
-        state.sparse[column] = shape
+        curve_changes.remember_shape(state, column, fcurve, shape)
         changed.append(rows)
     return np.concatenate(changed)
 

@@ -5,7 +5,7 @@ what an edit is measured against (:mod:`operators.live`). Here: reading the curv
 """
 
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,6 +35,7 @@ class LiveState:
     block_index: np.ndarray      # (K,) index of each component's key block in key.key_blocks
     animator_edits: np.ndarray | None = None   # (F, K) weights the animator changed (read when first needed)
     animator_edits_stored: bool = True         # whether the stored record matches it row for row
+    sparse_words: dict = field(default_factory=dict)   # component -> raw words of its control keys (quick check)
 
 
 # model object session UID -> its live state (the live mode's cache; whoever reads the curves fresh refreshes it)

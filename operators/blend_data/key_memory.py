@@ -82,6 +82,12 @@ def _matches_rna(fcurve, view: np.ndarray) -> bool:
     return bool(np.array_equal(co.view(np.uint64), view["co_bits"]))
 
 
+def words(view: np.ndarray) -> np.ndarray:
+    """A :func:`records` view as its raw 64-bit words (9 a key, selection flags included): two curves whose words
+    are equal play the same (the converse does not hold: selecting a key changes its words)."""
+    return view.view(np.uint64) if len(view) else np.zeros(0, np.uint64)
+
+
 def key_shape(view: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(co (N, 2) float64, interpolation codes (N,), handles (N, 4) float64: right xy, left xy)`` copied out of
     a :func:`records` view: the same as ``blend_data.read_key_shape`` gives, everything a curve's values depend
