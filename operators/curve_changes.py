@@ -82,7 +82,7 @@ def _changed_dense_keys(state: snapshot.LiveState, k: int, fcurve) -> np.ndarray
     return keys
 
 
-def read_shape(fcurve):
+def read_shape(fcurve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     view = key_memory.records(fcurve)
     return blend_data.read_key_shape(fcurve) if view is None else key_memory.key_shape(view)
 

@@ -162,19 +162,19 @@ def _propagate_live_edits(scene, depsgraph) -> None:
 
 
 @persistent
-def _live_update_handler(scene, depsgraph):
+def _live_update_handler(scene, depsgraph) -> None:
     live_update(scene, depsgraph)
 
 
 @persistent
-def _frame_change_handler(scene, *_args):
+def _frame_change_handler(scene, *_args) -> None:
     # The frame the sliders were last evaluated at: a depsgraph update on another frame is playback or
     # scrubbing (the sliders follow the curves), never an edit.
     _last_frame[scene.name] = scene.frame_current + scene.frame_subframe
 
 
 @persistent
-def _undo_redo_handler(scene, *_args):
+def _undo_redo_handler(scene, *_args) -> None:
     undo_redo_resync(scene)
 
 
@@ -221,7 +221,7 @@ def _resync_keeping_refusals(obj) -> None:
 
 
 @persistent
-def _load_post_handler(*_args):
+def _load_post_handler(*_args) -> None:
     file_loaded()
 
 
@@ -369,14 +369,14 @@ def _remove_handlers() -> None:
             handlers.remove(existing)
 
 
-def register():
+def register() -> None:
     _register_classes()
     _remove_handlers()
     for handlers, handler in _HANDLERS:
         handlers.append(handler)
 
 
-def unregister():
+def unregister() -> None:
     global _generation
     _remove_handlers()
     _generation += 1                     # a running modal ends at its next event

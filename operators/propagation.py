@@ -74,7 +74,8 @@ def _frame_row(state: snapshot.LiveState, frame: float) -> int | None:
     return row if row < state.frames.size and abs(state.frames[row] - frame) <= 1e-3 else None
 
 
-def _slider_drag(state: snapshot.LiveState, model, key, frame: float, locked_columns: np.ndarray):
+def _slider_drag(state: snapshot.LiveState, model, key, frame: float,
+                 locked_columns: np.ndarray) -> tuple[tuple | None, np.ndarray]:
     """``(row, columns, values)`` of shape keys dragged away from their curve at ``frame`` (or None), and the
     (K,) bool mask of locked sliders dragged (:func:`core.live_edits.dragged_sliders`)."""
     row = _frame_row(state, frame)
