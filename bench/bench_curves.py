@@ -211,10 +211,11 @@ def bench_blender() -> list[Row]:
         rows.append(Row(f"read the 30 curves back, {path.stem}: fitted vs one key per frame", fitted_read,
                         dense_read, "s", note="Catmull-Rom segments solved directly (handles at the thirds in "
                                               "time); baseline: keys read as they are"))
-        rows.append(Row(f"read the 30 curves back, {path.stem}: fitted by bisection (before) vs one key per frame",
-                        bisection_read, dense_read, "s",
-                        note=f"every Bezier frame by 48 bisection steps, as before the direct path: "
-                             f"{bisection_read / fitted_read:.1f}x the direct read"))
+        rows.append(Row(f"read the 30 curves back, {path.stem}: fitted, every segment by the general time solve vs "
+                        f"one key per frame", bisection_read, dense_read, "s",
+                        note=f"every Bezier frame solved for x(t) = frame (bracketed Newton, bisection where it "
+                             f"does not settle; 48 bisection steps before): {bisection_read / fitted_read:.1f}x the "
+                             f"direct read"))
     return rows
 
 
