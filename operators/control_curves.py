@@ -297,7 +297,7 @@ def fix_control_curves(obj, regions=None) -> dict:
                 continue
             key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
             if np.any(np.diff(key_frames) <= 0):
-                fcurve.update()                           # a key dragged past another: sort first
+                blend_data.sort_keys(fcurve)              # a key dragged past another: sort first
                 key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
                 if np.any(np.diff(key_frames) <= 0):
                     raise ModelError(f"Curve '{model.names[c]}' has two keys on frame "

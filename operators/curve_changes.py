@@ -102,7 +102,7 @@ def _changed_sparse_rows(state: snapshot.LiveState, k: int, fcurve, fitted: bool
     if not _shape_differs(shape, old):
         return np.zeros(0, int)
     if np.any(np.diff(shape[0][:, 0]) <= 0):
-        fcurve.update()                                      # a key dragged past another: sort, then start over
+        blend_data.sort_keys(fcurve)                         # a key dragged past another: sort, start over
         return None
     if fitted:
         first, last = key_curves.differing_keys(old, shape)

@@ -33,7 +33,7 @@ The package, one module per kind of data (import from the package: ``from . impo
 """
 
 
-from . import key_memory  # noqa: F401  (blend_data.key_memory)
+from . import key_memory
 from .actions import (
     LAYERED_ACTIONS,
     assign_action,
@@ -74,6 +74,7 @@ from .keys import (
     set_fcurve_handles,
     set_free_handles,
     set_key_values,
+    sort_keys,
     write_bezier_keys,
     write_fcurves,
     write_keys,
@@ -93,6 +94,7 @@ from .shape_keys import (
 )
 
 __all__ = [
+    "key_memory",
     "LAYERED_ACTIONS",
     "assign_action",
     "channelbag",
@@ -128,6 +130,7 @@ __all__ = [
     "set_fcurve_handles",
     "set_free_handles",
     "set_key_values",
+    "sort_keys",
     "write_bezier_keys",
     "write_fcurves",
     "write_keys",

@@ -390,3 +390,9 @@ def insert_keys(fcurve, frames, values) -> None:
                             strict=True):
         points.insert(frame, value, options={'FAST'})
     fcurve.update()
+
+
+def sort_keys(fcurve) -> None:
+    """Put ``fcurve``'s keys back in frame order (a key dragged past another), as Blender's editors do after a
+    transform; FREE handles are kept, automatic ones recalculated."""
+    fcurve.update()

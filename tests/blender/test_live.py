@@ -715,3 +715,24 @@ def test_after_an_undo_or_redo_a_refused_edit_stays_revertable_or_is_no_longer_o
     live.undo_redo_resync(bpy.context.scene)
     assert live.status(obj)["refused"] == []
     assert ("operator", "orthoface.resolve_refused_edit") not in draw("VIEW3D_PT_orthoface_weights")
+
+
+def test_without_the_memory_view_edits_are_read_through_rna_and_propagate_the_same(live, projected, blend_data):
+    """operators/blend_data/key_memory.py checks Blender's key layout once a session and turns its views off if it
+    does not match: live mode then reads the curves through foreach_get, with the same result."""
+    key_memory = blend_data.key_memory
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    assert key_memory.records(_fcurve(obj, blend_data, model.names[0])) is not None      # the layout check passed
+    saved = key_memory._verified
+    key_memory._verified = False
+    try:
+        assert key_memory.records(_fcurve(obj, blend_data, model.names[0])) is None
+        before = _curves(obj, blend_data, model.names)
+        _edit(obj, blend_data, model, "jaw", FRAMES[30:33], 1.0)
+        _update()
+        assert "Propagated edits of jaw over 3 frame(s)" in live.last_live_message, live.last_live_message
+        after = _curves(obj, blend_data, model.names)
+        np.testing.assert_array_equal(np.flatnonzero((after != before).any(axis=1)), np.arange(30, 33))
+    finally:
+        key_memory._verified = saved
