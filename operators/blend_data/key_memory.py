@@ -1,4 +1,5 @@
-"""Zero-copy reads of an F-curve's keys, straight from Blender's key array, for live propagation's change checks.
+"""Live propagation's key access: zero-copy reads of an F-curve's keys straight from Blender's key array (the
+change checks), and the key-by-key splice of a refitted span (:func:`splice_control_keys`).
 
 ``keyframe_points.foreach_get("co")`` costs about 37 ns a key (3.7 ms for one curve of 100,000 keys, so about
 110 ms to read the 30 weight curves of a 100k-frame take on every update), because RNA copies each key's
@@ -8,12 +9,12 @@ a key, without copying them. Measured on bpy 5.0.1 (one curve of 100,000 keys): 
 3.7 ms, of ``select_control_point`` 3.6 ms, of ``interpolation`` 0.38 ms (no values in it), this view's
 (frame, value) comparison 0.27 ms.
 
-Reads only, never writes: every change to keys goes through RNA (``foreach_set``, per-key properties), so
-Blender's undo, handle updates and depsgraph tags see it. A view is valid only until the curve changes: callers
-copy what they keep and take a new view on every update.
+The memory is only ever read: every change to keys goes through RNA (``insert``, ``remove``, per-key
+properties), so Blender's undo, handle updates and depsgraph tags see it. A view is valid only until the curve
+changes: callers copy what they keep and take a new view on every update.
 
 **Safety.** The layout (``BEZT``: three handle/key points, interpolation, handle types, easing, the easing
-parameters; 72 bytes) has been Blender's since 2.8 and is the same in 4.2 and 5.x. It is checked, not trusted:
+parameters; 72 bytes) is the same in the Blender versions tested (4.2 and 5.0). It is checked, not trusted:
 the first view of a session is compared field by field with ``foreach_get`` of the same curve, and every view
 checks the stride between two keys' addresses; any mismatch turns the views off for the session (:func:`records`
 returns None and the callers read through ``foreach_get``, as before).
