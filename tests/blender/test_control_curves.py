@@ -603,3 +603,49 @@ def test_fit_curves_reports_its_progress_per_region_in_the_background(projected,
     total = len(model.region_names)
     assert f"orthoface: Fit Curves 1/{total}: {model.region_names[0]}" in err, err
     assert f"orthoface: Fit Curves {total}/{total}: {model.region_names[-1]}" in err, err
+
+
+def test_the_splice_writes_only_what_differs_and_reports_where_the_curve_changed(projected, blend_data, core):
+    """operators/blend_data/key_memory.splice_control_keys on a curve with a CONSTANT key, a selected key and an
+    AUTO_CLAMPED one: keys removed, inserted and moved in its middle; every other key keeps its interpolation,
+    handle types, handles and selection; the curve plays as before outside the span it returns."""
+    _, obj = projected
+    fcurve = _fcurve(blend_data, obj, "jaw.1")
+    frames = np.arange(0.0, 121.0, 6.0)
+    values = np.sin(frames / 17.0)
+    left, right = core.catmull_rom.bezier_handles(frames, values)
+    blend_data.write_bezier_keys(fcurve, frames, values, left, right)
+    points = fcurve.keyframe_points
+    points[2].interpolation = 'CONSTANT'
+    points[3].select_control_point = True
+    points[17].handle_left_type = points[17].handle_right_type = 'AUTO_CLAMPED'
+    before = {name: [getattr(p, name) for p in points]
+              for name in ("interpolation", "handle_left_type", "handle_right_type", "select_control_point")}
+    old_shape = blend_data.read_key_shape(fcurve)
+    sampled = np.arange(0.0, 121.0, 0.5)
+    played = np.array([fcurve.evaluate(f) for f in sampled])
+    # The new keys: 54 and 60 removed, 51 and 57 inserted, 66 moved up.
+    new_frames = np.array(sorted(set(frames.tolist()) - {54.0, 60.0} | {51.0, 57.0}))
+    new_values = np.interp(new_frames, frames, values)
+    new_values[new_frames == 66.0] += 0.4
+    low, high = blend_data.key_memory.splice_control_keys(fcurve, old_shape, new_frames, new_values, "uniform")
+    keys = blend_data.read_fcurve_keys(fcurve)
+    np.testing.assert_array_equal(keys[0], new_frames)
+    np.testing.assert_allclose(keys[1], new_values, atol=1e-6)
+    assert low == 42.0 and high == 78.0              # from the key before the first written one to the key after
+    for j, frame in enumerate(new_frames):
+        point = points[j]
+        if frame in (51.0, 57.0, 66.0):
+            assert point.interpolation == 'BEZIER' and not point.select_control_point
+        if low < frame < high:
+            assert point.handle_left_type == point.handle_right_type == 'FREE'
+        else:
+            i = int(np.flatnonzero(frames == frame)[0])
+            for name, old in before.items():
+                assert getattr(point, name) == old[i], (name, frame)
+    outside = (sampled < low) | (sampled > high)
+    np.testing.assert_array_equal(np.array([fcurve.evaluate(f) for f in sampled])[outside], played[outside])
+    # Within it, the new keys are the Catmull-Rom spline's.
+    inside = (sampled > 48) & (sampled < 72)
+    expected = core.catmull_rom.evaluate(new_frames, new_values, sampled[inside])
+    np.testing.assert_allclose(np.array([fcurve.evaluate(f) for f in sampled[inside]]), expected, atol=1e-5)
