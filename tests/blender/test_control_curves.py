@@ -418,6 +418,12 @@ def test_live_move_of_a_fitted_jaw_key_fixes_handles_and_propagates_as_control_k
         np.testing.assert_array_equal(np.flatnonzero((values_after[:, jaw_cols] != values_before[:, jaw_cols])
                                                      .any(axis=1)), changed)
         assert curves_ops.fitted_regions(obj) == model.region_names
+        # Every fitted curve is the Catmull-Rom spline through its keys (so C1 at the joins of the refitted spans):
+        # no key's handles differ from the spline's.
+        for name in model.names:
+            curve = _fcurve(blend_data, obj, name)
+            assert curves_ops.catmull_rom.handles_to_fix(*blend_data.read_fcurve_keys(curve),
+                                                         *blend_data.read_fcurve_handles(curve))[0].size == 0, name
 
         # Our own writes re-enter the handler: nothing new. And Propagate right after finds nothing.
         live_ops.last_live_message = ""
