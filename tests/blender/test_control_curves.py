@@ -18,7 +18,7 @@ TOL_M = 1e-6              # metres: residuals are stored as float32
 
 @pytest.fixture
 def curves_ops(addon):
-    return sys.modules[addon.__name__ + ".operators.curves"]
+    return sys.modules[addon.__name__ + ".operators.control_curves"]
 
 
 @pytest.fixture
@@ -206,7 +206,7 @@ def test_propagation_hook_writes_control_keys_outside_the_span_unchanged(project
     span = (frames >= 150) & (frames <= 200)
     target[span] += 0.7 * np.sin(np.linspace(0, np.pi, span.sum()))[:, None]
     old_keys = [blend_data.read_fcurve_keys(_fcurve(blend_data, obj, model.names[c]))[0] for c in comps]
-    fit = curves_ops.write_control_keys(obj, "lower_lip", frames, target, 150.0, 200.0, tolerance=0.5)
+    fit, _ = curves_ops.write_control_keys(obj, "lower_lip", frames, target, 150.0, 200.0, tolerance=0.5)
     written = _values(blend_data, obj, model, frames)[:, comps]
     _, metric = curves_ops.region_metric(model, "lower_lip")
     assert core.catmull_rom.marker_error(written - target, metric).max() <= 0.5 + 1e-6
@@ -418,6 +418,12 @@ def test_live_move_of_a_fitted_jaw_key_fixes_handles_and_propagates_as_control_k
         np.testing.assert_array_equal(np.flatnonzero((values_after[:, jaw_cols] != values_before[:, jaw_cols])
                                                      .any(axis=1)), changed)
         assert curves_ops.fitted_regions(obj) == model.region_names
+        # Every fitted curve is the Catmull-Rom spline through its keys (so C1 at the joins of the refitted spans):
+        # no key's handles differ from the spline's.
+        for name in model.names:
+            curve = _fcurve(blend_data, obj, name)
+            assert curves_ops.catmull_rom.handles_to_fix(*blend_data.read_fcurve_keys(curve),
+                                                         *blend_data.read_fcurve_handles(curve))[0].size == 0, name
 
         # Our own writes re-enter the handler: nothing new. And Propagate right after finds nothing.
         live_ops.last_live_message = ""
@@ -539,3 +545,113 @@ def test_an_edit_of_dense_curves_propagates_into_a_fitted_region_as_control_keys
             np.testing.assert_array_equal(after_keys[name][0], frames)   # one key per frame, as they were
     again = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert again.finished and "No edits" in again.messages("INFO")[-1], again
+
+
+def _key_attributes(fcurve):
+    points = fcurve.keyframe_points
+    return {name: [getattr(point, name) for point in points]
+            for name in ("interpolation", "handle_left_type", "handle_right_type", "easing")}
+
+
+def test_a_constant_hold_stays_constant_when_an_edit_elsewhere_propagates(projected, run_op, model_ops, blend_data,
+                                                                          curves_ops, live_ops):
+    """Issue 23: after Fit, a CONSTANT hold on lower_lip.1, then a jaw key moved live: lower_lip.1 is refitted only
+    on the span the jaw's edit reached; every key of it outside that span keeps its interpolation (the hold
+    stays CONSTANT), handle types, handles and value."""
+    _, obj = projected
+    model = model_ops.get_model(obj)
+    frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    lip = _fcurve(blend_data, obj, "lower_lip.1")
+    hold = 2
+    lip.keyframe_points[hold].interpolation = 'CONSTANT'
+    assert run_op(bpy.ops.orthoface.propagate_edits, model=obj.name).finished        # the hold is an edit too
+    before = _key_attributes(lip)
+    before_keys = blend_data.read_fcurve_keys(lip)
+    before_handles = blend_data.read_fcurve_handles(lip)
+    assert run_op(bpy.ops.orthoface.live_propagation).finished
+    try:
+        jaw = model.names[model.region_components["jaw"][0]]
+        _, jaw_frames = _move_control_key(blend_data, obj, jaw, 0.8)
+        bpy.context.view_layer.update()
+        assert "lower_lip" in live_ops.last_live_message, live_ops.last_live_message
+    finally:
+        live_ops.stop_live(bpy.context.scene)
+    after = _key_attributes(lip)
+    after_keys = blend_data.read_fcurve_keys(lip)
+    after_handles = blend_data.read_fcurve_handles(lip)
+    assert after["interpolation"][hold] == 'CONSTANT'
+    old_at = dict(zip(*before_keys, strict=True))
+    changed = np.array([old_at.get(frame) != value for frame, value in zip(*after_keys, strict=True)])
+    assert changed.any()                                                   # the span was refitted
+    first, last = np.flatnonzero(changed)[[0, -1]]
+    # Keys before the span's first new key minus one (the join key's handles change) are as they were, and so
+    # are those after its last new key plus one.
+    for j in [*range(0, first - 1), *range(last + 2, after_keys[0].size)]:
+        i = int(np.flatnonzero(before_keys[0] == after_keys[0][j])[0])
+        assert after_keys[1][j] == before_keys[1][i]
+        for name in before:
+            assert after[name][j] == before[name][i], (name, j)
+        for side in (0, 1):
+            np.testing.assert_array_equal(after_handles[side][j], before_handles[side][i])
+    assert frames.size > 0
+
+
+def test_fit_curves_reports_its_progress_per_region_in_the_background(projected, run_op, model_ops, capfd):
+    """In the background (the CLI, a farm) the steps go to stderr; in the UI the same steps drive the window
+    manager's progress indicator (operators/progress.py)."""
+    _, obj = projected
+    model = model_ops.get_model(obj)
+    assert bpy.app.background
+    capfd.readouterr()
+    assert bpy.ops.orthoface.fit_curves(model=obj.name, tolerance=0.5) == {'FINISHED'}
+    err = capfd.readouterr().err
+    total = len(model.region_names)
+    assert f"orthoface: Fit Curves 1/{total}: {model.region_names[0]}" in err, err
+    assert f"orthoface: Fit Curves {total}/{total}: {model.region_names[-1]}" in err, err
+
+
+def test_the_splice_writes_only_what_differs_and_reports_where_the_curve_changed(projected, blend_data, core):
+    """operators/blend_data/key_memory.splice_control_keys on a curve with a CONSTANT key, a selected key and an
+    AUTO_CLAMPED one: keys removed, inserted and moved in its middle; every other key keeps its interpolation,
+    handle types, handles and selection; the curve plays as before outside the span it returns."""
+    _, obj = projected
+    fcurve = _fcurve(blend_data, obj, "jaw.1")
+    frames = np.arange(0.0, 121.0, 6.0)
+    values = np.sin(frames / 17.0)
+    left, right = core.catmull_rom.bezier_handles(frames, values)
+    blend_data.write_bezier_keys(fcurve, frames, values, left, right)
+    points = fcurve.keyframe_points
+    points[2].interpolation = 'CONSTANT'
+    points[3].select_control_point = True
+    points[17].handle_left_type = points[17].handle_right_type = 'AUTO_CLAMPED'
+    before = {name: [getattr(p, name) for p in points]
+              for name in ("interpolation", "handle_left_type", "handle_right_type", "select_control_point")}
+    old_shape = blend_data.read_key_shape(fcurve)
+    sampled = np.arange(0.0, 121.0, 0.5)
+    played = np.array([fcurve.evaluate(f) for f in sampled])
+    # The new keys: 54 and 60 removed, 51 and 57 inserted, 66 moved up.
+    new_frames = np.array(sorted(set(frames.tolist()) - {54.0, 60.0} | {51.0, 57.0}))
+    new_values = np.interp(new_frames, frames, values)
+    new_values[new_frames == 66.0] += 0.4
+    low, high = blend_data.key_memory.splice_control_keys(fcurve, old_shape, new_frames, new_values, "uniform")
+    keys = blend_data.read_fcurve_keys(fcurve)
+    np.testing.assert_array_equal(keys[0], new_frames)
+    np.testing.assert_allclose(keys[1], new_values, atol=1e-6)
+    assert low == 42.0 and high == 78.0              # from the key before the first written one to the key after
+    for j, frame in enumerate(new_frames):
+        point = points[j]
+        if frame in (51.0, 57.0, 66.0):
+            assert point.interpolation == 'BEZIER' and not point.select_control_point
+        if low < frame < high:
+            assert point.handle_left_type == point.handle_right_type == 'FREE'
+        else:
+            i = int(np.flatnonzero(frames == frame)[0])
+            for name, old in before.items():
+                assert getattr(point, name) == old[i], (name, frame)
+    outside = (sampled < low) | (sampled > high)
+    np.testing.assert_array_equal(np.array([fcurve.evaluate(f) for f in sampled])[outside], played[outside])
+    # Within it, the new keys are the Catmull-Rom spline's.
+    inside = (sampled > 48) & (sampled < 72)
+    expected = core.catmull_rom.evaluate(new_frames, new_values, sampled[inside])
+    np.testing.assert_allclose(np.array([fcurve.evaluate(f) for f in sampled[inside]]), expected, atol=1e-5)

@@ -1,6 +1,7 @@
 """Bézier F-curve segments in numpy."""
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -172,3 +173,45 @@ def test_merging_into_no_keys_or_nothing_new():
     assert frames.tolist() == [1.0, 3.0] and values.tolist() == [1.0, 3.0]
     frames, _, _ = merge_keys([1.0, 1.5], [0.0, 0.0], np.ones(2, np.uint8), [1.49999], [9.0], np.ones(1, np.uint8))
     assert frames.tolist() == [1.0, 1.49999]               # 1.49999 is 1.5 to 4 decimals: replaces it
+
+
+def _shape(frames, values, codes=None, handles=None):
+    frames, values = np.asarray(frames, float), np.asarray(values, float)
+    codes = np.full(frames.size, 2, np.uint8) if codes is None else np.asarray(codes, np.uint8)
+    handles = np.column_stack([frames + 1, values, frames - 1, values]) if handles is None else handles
+    return np.column_stack([frames, values]), codes, handles
+
+
+def test_rewritten_span_is_bounded_by_the_identical_keys_at_either_end():
+    from core.curves import differing_keys, rewritten_span
+    old = _shape([0, 10, 20, 30, 40, 50], [0, 1, 2, 3, 4, 5])
+    assert rewritten_span(old, old) == (0.0, 0.0) and differing_keys(old, old)[0] == 6
+    moved = _shape([0, 10, 20, 30, 40, 50], [0, 1, 2.5, 3, 4, 5])
+    assert rewritten_span(old, moved) == (10.0, 30.0) and differing_keys(old, moved) == (2, 2)
+    inserted = _shape([0, 10, 20, 25, 30, 40, 50], [0, 1, 2, 2.5, 3, 4, 5])
+    assert rewritten_span(old, inserted) == (20.0, 30.0) and differing_keys(old, inserted) == (3, 3)
+    removed = _shape([0, 10, 30, 40, 50], [0, 1, 3, 4, 5])
+    assert rewritten_span(old, removed) == (10.0, 30.0) and differing_keys(old, removed) == (2, 1)
+    held = _shape([0, 10, 20, 30, 40, 50], [0, 1, 2, 3, 4, 5], codes=[2, 2, 2, 2, 0, 2])   # a CONSTANT key
+    assert rewritten_span(old, held) == (30.0, 50.0)
+    first = _shape([0, 10, 20, 30, 40, 50], [9, 1, 2, 3, 4, 5])
+    assert rewritten_span(old, first) == (-np.inf, 10.0)
+    assert rewritten_span(None, old) == (-np.inf, np.inf)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_time_solve_lands_on_the_frame_for_any_handles(seed):
+    """x(t) = frame solved by Newton inside a bracket, bisection where it does not settle: the frame it lands on
+    is the one asked, to 1e-9 frames, for handles anywhere (corrected as Blender corrects them)."""
+    from core.curves import _cubic, _solve_time, corrected_handles
+    rng = np.random.default_rng(seed)
+    n = 2000
+    x0 = rng.uniform(-100, 100, n)
+    x3 = x0 + rng.uniform(0.5, 60, n)
+    x1 = x0 + rng.uniform(-0.5, 1.5, n) * (x3 - x0)
+    x2 = x3 - rng.uniform(-0.5, 1.5, n) * (x3 - x0)
+    x1, _, x2, _ = corrected_handles(x0, x1, np.zeros(n), x2, np.zeros(n), x3, np.zeros(n), np.zeros(n))
+    frames = x0 + rng.uniform(0, 1, n) * (x3 - x0)
+    t = _solve_time(frames, x0, x1, x2, x3)
+    assert ((t >= 0) & (t <= 1)).all()
+    np.testing.assert_allclose(_cubic(x0, x1, x2, x3, t), frames, rtol=0, atol=1e-9)
