@@ -81,7 +81,7 @@ COMPARISON_KEY = PREFIX + "comparison"
 COMPARISON_PANEL_KEY = PREFIX + "comparison_panel"
 COMPARISON_ROLE_KEY = PREFIX + "comparison_role"
 COMPARISON_STEP_KEY = PREFIX + "comparison_step"      # on the collection: the panels' spacing (metres)
-# Catmull-Rom control curves (operators/curves.py): which regions are fitted, at what tolerance, key counts,
+# Catmull-Rom control curves (operators/control_curves.py): which regions are fitted, at what tolerance, key counts,
 # the dense backup action's name, and the projection token they belong to.
 CURVES_KEY = PREFIX + "curves"
 # On a model object: the frame whose captured pose is the model's rest (slider 0; operators/animator_tools.py).

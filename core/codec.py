@@ -118,12 +118,12 @@ def tag_text(entry: Mapping) -> str | None:
 
 
 def row_width(entry: Mapping) -> int | None:
-    """Columns of a stored (F, K) float64 entry (kind ``"f"``), whose rows can be overwritten in place (row ``r``
-    is ``data[r * K:(r + 1) * K]``); None for any other entry."""
+    """Columns of a stored (F, K) float64 or bool entry (kind ``"f"`` or ``"b"``), whose rows can be overwritten
+    in place (row ``r`` is ``data[r * K:(r + 1) * K]``); None for any other entry."""
     try:
         shape = _shape("entry", entry["shape"])
         kind = str(entry["kind"])
     except (CodecError, KeyError, TypeError):
         return None
-    return shape[1] if kind == "f" and len(shape) == 2 else None
+    return shape[1] if kind in ("f", "b") and len(shape) == 2 else None
 

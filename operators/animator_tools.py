@@ -23,8 +23,8 @@ from ..core import axes, mirror, neutral, sliders, storage
 from ..core.propagate import EDIT_TOLERANCE
 from ..core.regions import REGION_NAMES
 from . import backups, blend_data
-from . import curves as curves_ops
-from . import live as live_ops
+from . import control_curves as curves_ops
+from . import propagation
 from . import model_data as model_ops
 from .base import (
     ModelError,
@@ -256,7 +256,7 @@ def mirror_model_edit(obj, region: str, scene=None, propagate: bool = True) -> t
         was_locked = getattr(settings, lock)
         setattr(settings, lock, was_locked or not pending[valid].any())
         try:
-            live_ops.propagate_model_edits(obj)
+            propagation.propagate_model_edits(obj)
         finally:
             setattr(settings, lock, was_locked)
     return target, int(changed.sum()), edit.lost * 1e3

@@ -3,7 +3,7 @@ built on), written as ``report.md``, ``report.json`` and PNG plots into a folder
 
 The take's marker keys are read in bulk in Blender units (file metres times the import scale, as the model was
 fitted), so the report converts to millimetres with the take's scale. The curve fit's key counts come from what
-Fit Curves recorded on the model object (``operators.curves.curve_record``).
+Fit Curves recorded on the model object (``operators.control_curves.curve_record``).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from .. import schema
 from ..core import planning
 from ..core import report as core_report
 from . import blend_data, take_data
-from . import curves as curves_ops
+from . import control_curves as curves_ops
 from . import model as model_ops
 from .base import (
     ModelError,

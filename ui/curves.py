@@ -4,7 +4,7 @@ before and after. Draw only."""
 import bpy
 
 from ..operators import base
-from ..operators import curves as curves_ops
+from ..operators import control_curves as curves_ops
 from .panels import ORDER, _OrthoFacePanel
 
 

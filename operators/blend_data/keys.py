@@ -401,3 +401,9 @@ def map_fcurve_values(fcurve, scale: float, offset: float) -> None:
         points.foreach_get(attribute, buffer)
         buffer[1::2] = scale * buffer[1::2].astype(np.float64) + offset
         points.foreach_set(attribute, buffer)
+
+
+def sort_keys(fcurve) -> None:
+    """Put ``fcurve``'s keys back in frame order (a key dragged past another), as Blender's editors do after a
+    transform; FREE handles are kept, automatic ones recalculated."""
+    fcurve.update()

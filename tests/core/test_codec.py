@@ -62,9 +62,10 @@ def test_a_tag_round_trips_in_the_codec_format_and_a_damaged_one_reads_as_none()
     assert tag_text({"shape": "1"}) is None
 
 
-def test_row_width_is_the_columns_of_a_float64_matrix_only():
+def test_row_width_is_the_columns_of_a_float64_or_bool_matrix_only():
     from core.codec import encode_array, row_width
     assert row_width(encode_array("w", np.zeros((5, 3)))) == 3
+    assert row_width(encode_array("w", np.zeros((5, 3), bool))) == 3                  # live's edit record
     assert row_width(encode_array("w", np.zeros((5, 3), np.float32))) is None        # f4: not rewritten in place
     assert row_width(encode_array("w", np.zeros(5))) is None
     assert row_width(encode_array("w", np.zeros((5, 3), int))) is None
