@@ -22,9 +22,8 @@ from .. import schema
 from ..core import axes, mirror, neutral, sliders, storage
 from ..core.propagate import EDIT_TOLERANCE
 from ..core.regions import REGION_NAMES
-from . import backups, blend_data
+from . import backups, blend_data, propagation
 from . import control_curves as curves_ops
-from . import propagation
 from . import model_data as model_ops
 from .base import (
     ModelError,

@@ -1,6 +1,6 @@
 """Never lose an edit: before *Project Take* or *Build Model* replaces a model's shape-key curves, the previous
 shape-key action is kept as a named backup (a copy with a fake user, tagged with the model it belongs to), and
-*Restore Weights Backup* (Output panel) puts one back.
+*Restore Weights Backup* (Model panel) puts one back.
 
 A backup is tagged on the action itself (``schema.BACKUP_OF_KEY``), not on the model object, so it survives a
 rebuild, which clears the model object's own properties.
@@ -45,7 +45,7 @@ def keep_backup(obj, reason: str) -> str | None:
 
 
 def kept_message(name: str) -> str:
-    return f"Kept the previous weight curves as action '{name}' (Output panel: Restore Weights Backup)"
+    return f"Kept the previous weight curves as action '{name}' (Model panel: Restore Weights Backup)"
 
 
 def has_unprojected_edits(obj) -> bool:
@@ -65,7 +65,7 @@ def confirm_replacing(operator, context, event, obj, what: str):
     if obj is None or weights_action(obj) is None or not has_unprojected_edits(obj):
         return operator.execute(context)
     message = (f"'{obj.name}' has edited weight curves. {what} replaces them; they are kept as a backup action "
-               f"you can restore from the Output panel.")
+               f"you can restore from the Model panel.")
     try:
         return context.window_manager.invoke_confirm(operator, event, title=f"{what}: replace edited curves?",
                                                      message=message, confirm_text=what, icon='WARNING')

@@ -12,10 +12,11 @@ edit, and an edit not yet propagated stays pending. What was fitted is recorded 
 object (regions, tolerance, key counts, backup name, and the projection token, so a new Project Take
 invalidates it).
 
-**Bake Curves** samples the fitted curves on every frame of the projection and writes dense LINEAR keys again.
+**Bake to Per-Frame Keys** samples the fitted curves on every frame of the projection and writes dense LINEAR keys
+again.
 
-**Fix Curves** recomputes the handles of fitted curves from their keys (in Blender a moved FREE key drags its
-own handles along, and its neighbours keep their old tangents): afterwards the curve is the Catmull-Rom spline
+**Recalculate Handles** recomputes the handles of fitted curves from their keys (in Blender a moved FREE key drags
+its own handles along, and its neighbours keep their old tangents): afterwards the curve is the Catmull-Rom spline
 through the keys as they now are, changed only from two keys before a moved key to two keys after.
 
 Propagation (:mod:`operators.propagation`, live mode and Propagate Edits alike) uses these:
@@ -196,7 +197,7 @@ def write_fit(plan: FitPlan, tolerance: float) -> str:
     _store_baseline(ctx, _columns(model, plan.regions))
     regions = sorted(set(fitted_regions(ctx.obj)) | set(plan.regions), key=model.region_names.index)
     columns = _columns(model, regions)
-    # Dense: what Bake Curves gives back (one key per frame without a gap on every fitted curve).
+    # Dense: what Bake to Per-Frame Keys gives back (one key per frame without a gap on every fitted curve).
     _write_record(ctx.obj, regions=regions, tolerance=float(tolerance), backup=backup or "",
                   dense_keys=int(columns.size * ctx.valid.sum()),
                   control_keys=key_count(ctx.key, [model.names[c] for c in columns]))
@@ -212,8 +213,7 @@ def write_curve(key, name: str, key_frames, key_values) -> None:
 
 
 class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Replace the per-frame keys of the blendshape curves by a few Catmull-Rom control keys that move no marker
-    by more than the tolerance on any frame (the dense keys are kept in a backup action)"""
+    """Replace the per-frame keys by a few smooth control keys, within a tolerance in mm"""
     bl_idname = "orthoface.fit_curves"
     bl_label = "Fit Curves"
     bl_options = {'REGISTER', 'UNDO'}
@@ -223,7 +223,8 @@ class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
                                          "frame")
     regions: EnumProperty(name="Regions", default='ALL', items=[
         ('ALL', "All", "Fit every region's curves"),
-        ('SELECTED', "Selected", "Fit the regions with a selected shape-key channel in the Graph Editor")])
+        ('SELECTED', "Selected", "Fit the regions with a selected shape-key channel in the Graph Editor")],
+        description="Which regions' curves to fit")
 
     @classmethod
     def poll(cls, context):
@@ -235,7 +236,7 @@ class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
         backup = write_fit(plan, self.tolerance)
         if refitted:
             self.report({'WARNING'}, f"{', '.join(refitted)} already held control keys: fitted again as they are, "
-                                     f"so the two fits' errors can add up (Bake Curves or Restore Weights "
+                                     f"so the two fits' errors can add up (Bake to Per-Frame Keys or Restore Weights "
                                      f"Backup first to fit the dense keys)")
         short = [r for r, fit in plan.fits.items() if not fit.within_tolerance]
         if short:
@@ -254,10 +255,9 @@ class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
 # Bake
 
 class ORTHOFACE_OT_bake_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Turn the blendshape curves (fitted control curves, or any sparse keys) back into one key per frame, on
-    the curves' own values"""
+    """Turn the control curves back into one key per frame, with the curves' own values"""
     bl_idname = "orthoface.bake_curves"
-    bl_label = "Bake Curves"
+    bl_label = "Bake to Per-Frame Keys"
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
@@ -317,10 +317,9 @@ def fix_control_curves(obj, regions=None) -> dict:
 
 
 class ORTHOFACE_OT_fix_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Make moved control keys Catmull-Rom again: recompute the handles of the keys a move affects (the moved
-    key and its neighbours), so the curve changes only up to two keys either side"""
+    """Recalculate the handles of moved control keys, so the curve is smooth through its keys again"""
     bl_idname = "orthoface.fix_curves"
-    bl_label = "Fix Curves"
+    bl_label = "Recalculate Handles"
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod

@@ -239,8 +239,7 @@ def file_loaded() -> None:
 
 
 class ORTHOFACE_OT_live_propagation(OrthoFaceOperator, bpy.types.Operator):
-    """Propagate edits as you make them: drag a slider or edit the weight curves and the rest of the face
-    follows (locked regions never move). Esc or this button again stops it"""
+    """Propagate edits as you make them (sliders or curves); Esc or this button again stops it"""
     bl_idname = "orthoface.live_propagation"
     bl_label = "Live Propagation"
     bl_options = {'REGISTER'}            # a mode switch: changes no data, nothing to undo
@@ -316,8 +315,7 @@ def _other_modal_running(context, operator) -> bool:
 
 
 class ORTHOFACE_OT_resolve_refused_edit(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """A refused edit of a locked region: unlock the region (its edit then propagates), or revert its curves to
-    the snapshot (the values before the edit)"""
+    """Deal with a refused edit of a locked region: unlock the region, or revert its curves"""
     bl_idname = "orthoface.resolve_refused_edit"
     bl_label = "Resolve Refused Edit"
     bl_options = {'REGISTER', 'UNDO'}
@@ -326,7 +324,8 @@ class ORTHOFACE_OT_resolve_refused_edit(OrthoFaceOperator, ModelProperty, bpy.ty
     action: EnumProperty(name="Action", default='UNLOCK',
                          items=[('UNLOCK', "Unlock Region", "Unlock the region: its edit propagates now"),
                                 ('REVERT', "Revert to Snapshot", "Put the region's curves back as they were "
-                                                                 "before the refused edit")])
+                                                                 "before the refused edit")],
+                         description="What to do with the refused edit")
 
     @classmethod
     def poll(cls, context):

@@ -346,8 +346,7 @@ def propagate_model_edits(obj) -> PropagationResult:
 
 
 class ORTHOFACE_OT_propagate_edits(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Spread your edits of some regions' blendshape curves to the rest of the face (locked regions never
-    move), using the model's propagation method, strength and edit falloff"""
+    """Spread your edits of some regions to the rest of the face; locked regions never move"""
     bl_idname = "orthoface.propagate_edits"
     bl_label = "Propagate Edits"
     bl_options = {'REGISTER', 'UNDO'}

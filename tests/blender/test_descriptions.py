@@ -20,7 +20,7 @@ def _rna(cls):
     return cls.bl_rna
 
 
-@pytest.mark.xfail(strict=True, reason="the operator tooltips are rewritten after the structure/live/faces merge")
+@pytest.mark.xfail(strict=True, reason="the preview operators' tooltips are rewritten after the faces split lands")
 def test_every_operator_and_property_has_a_one_line_description(addon):
     problems = []
     for cls in _registered(addon):
