@@ -64,8 +64,8 @@ class PropagationResult:
     def warning(self, threshold: float | None) -> str:
         if self.unnatural_frame is None:
             return ""
-        return (f"Frame {self.unnatural_frame:g} is outside the training motion after propagation "
-                f"(naturalness {self.naturalness:.1f} > {threshold:.1f})")
+        return (f"Frame {self.unnatural_frame:g} is an unusual pose after propagation, beyond anything captured "
+                f"({self.naturalness:.1f} > {threshold:.1f})")
 
 
 

@@ -383,8 +383,8 @@ def test_naturalness_warning_when_propagation_leaves_the_training_motion(live, p
     model = addon_module("operators.model").get_model(obj)
     _edit(obj, blend_data, model, "jaw", [60.0], 9.0)           # 9σ: far outside the take, on a slider yet
     _update()
-    assert "Frame 60 is outside the training motion" in live.status(obj)["warning"]
-    assert "naturalness" in live.header_text(bpy.context.scene)
+    assert "Frame 60 is an unusual pose" in live.status(obj)["warning"]
+    assert "beyond anything captured" in live.header_text(bpy.context.scene)
     _edit(obj, blend_data, model, "jaw", [60.0], -9.0)          # back toward the take: no warning
     _update()
     assert live.status(obj)["warning"] == ""

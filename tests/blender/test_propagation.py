@@ -13,7 +13,9 @@ def projected(scene, run_op, core, take_data, tmp_path, schema):
     take = core.synth.demo_take(seconds=2.0, rate=60.0, seed=2)
     path = tmp_path / "demo.csv"
     core.mocap.write(take, str(path))
-    return import_and_project(run_op, path)[1]
+    obj = import_and_project(run_op, path)[1]
+    obj.orthoface.edit_falloff = 0          # these tests count the frames an edit changes: no falloff unless set
+    return obj
 
 
 FRAMES = np.arange(1, 121, dtype=float)
