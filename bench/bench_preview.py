@@ -1,10 +1,10 @@
-"""Face previews: binding a face mesh to the markers (core.deform), on the ICT face and the default head.
+"""Face previews: binding a face mesh to the markers (core.bind), on the ICT face and the default head.
 
 Rows: binding time of the 9,409-vertex ICT face to 41 (the AnimFace layout) and 90 virtual markers, against the
 textbook Euclidean RBF (scipy ``RBFInterpolator``, thin-plate spline + affine) as the baseline; the error of the
 deformed face against ICT's true expression meshes, in mm; lip leakage; and the default head's binding time.
 
-``ict_virtual_markers`` is also what tests/core/test_deform.py uses: virtual markers on ICT vertices placed as the
+``ict_virtual_markers`` is also what tests/core/test_bind.py uses: virtual markers on ICT vertices placed as the
 AnimFace markers are (forehead, brows, eye rims, nose, cheeks, lips, chin), so expressions with a known true mesh
 can drive them.
 """
@@ -17,24 +17,15 @@ import numpy as np
 
 import core
 from bench.common import SHARED_DATA, Row, best_time, print_table
-from core import deform
+from core import bind, sample_face
 
 ICT_PATH = SHARED_DATA / "ict_face" / "ict_face_expressions.npz"
 ICT_UNIT_MM = 10.0                        # the ICT face is in centimetres
 
-# Frontal (x, y) targets in ICT centimetres for the AnimFace labels, the subject's left (+X) side; right-side
-# labels mirror them. Lip markers sit on the lips' outer surface, clear of the line where the lips meet.
-_ICT_LEFT_TARGETS = {
-    "ForeHead_M": (0.0, 8.0), "ForeHead_L": (3.0, 7.6), "Leyebrow_Inside": (1.5, 5.3), "Leyebrow_M": (3.2, 5.6),
-    "Leyebrow_Outside": (4.8, 5.1), "Eyebrow_Center": (0.0, 4.6), "NoseTop": (0.0, 2.5), "NoseHead": (0.0, 0.4),
-    "NoseHead_L": (1.3, -0.2), "Leye_Up": (3.2, 4.45), "Leye_Down": (3.2, 2.6), "Leye_Inside": (1.7, 3.4),
-    "Leye_Outside": (4.8, 3.6), "Lcheek_Up": (3.9, 1.2), "Lcheek_Down": (3.5, -1.8), "Lcheek_Outside": (5.6, 0.2),
-    "Mouth_Up": (0.0, -2.7), "Mouth_UpL1": (1.2, -2.85), "Mouth_Lend": (2.55, -3.38), "Mouth_DownL": (1.2, -3.85),
-    "Mouth_Down": (0.0, -3.95), "Chin": (0.0, -6.6), "Chin_L1": (2.0, -6.2), "Chin_L2": (4.0, -5.0),
-}
-_RIGHT_NAMES = {"ForeHead_L": "ForeHead_R", "Mouth_UpL1": "Mouth_UpR1", "Mouth_Lend": "Mouth_Rend",
-                "Mouth_DownL": "Mouth_DownR", "Chin_L1": "Chin_R1", "Chin_L2": "Chin_R2",
-                "NoseHead_L": "NoseHead_R", "Lcheek_Up": "Rcheek_up"}
+# Frontal (x, y) targets in ICT centimetres for the AnimFace labels, the subject's left (+X) side (right-side labels
+# mirror them): the sample face's landmark places (core.sample_face, in metres and Blender's (x, z)).
+_ICT_LEFT_TARGETS = {label: (100.0 * x, 100.0 * z) for label, (x, z) in sample_face.ANIMFACE_LEFT_PLACES.items()}
+_RIGHT_NAMES = sample_face.RIGHT_LABELS
 # The expressions the tests and this benchmark check, as sums of ICT's ARKit-style shapes.
 ICT_EXPRESSIONS = {
     "jaw open": ("jawOpen",),
@@ -88,7 +79,7 @@ def ict_virtual_markers(neutral: np.ndarray, extra: int = 0) -> tuple[list[str],
     return labels, np.asarray(indices)
 
 
-def ict_errors(binding: deform.Binding, neutral, deltas, indices, face) -> dict[str, tuple[float, float]]:
+def ict_errors(binding: bind.Binding, neutral, deltas, indices, face) -> dict[str, tuple[float, float]]:
     """Per checked expression: (RMS, max) mm error of the deformed face against ICT's true mesh on ``face``."""
     out = {}
     for name in ICT_EXPRESSIONS:
@@ -98,7 +89,7 @@ def ict_errors(binding: deform.Binding, neutral, deltas, indices, face) -> dict[
     return out
 
 
-def ict_face_vertices(binding: deform.Binding) -> np.ndarray:
+def ict_face_vertices(binding: bind.Binding) -> np.ndarray:
     """The face the markers span: vertices within the falloff's inner radius of a marker."""
     return binding.falloff >= 1.0
 
@@ -119,15 +110,15 @@ def main():
         for extra in (0, 49):
             labels, indices = ict_virtual_markers(neutral, extra)
             markers = neutral[indices]
-            ours, binding = _timed(lambda m=markers: deform.bind(neutral, triangles, m))
-            base, baseline = _timed(lambda m=markers: deform.bind(neutral, triangles, m, method="rbf",
+            ours, binding = _timed(lambda m=markers: bind.bind(neutral, triangles, m))
+            base, baseline = _timed(lambda m=markers: bind.bind(neutral, triangles, m, method="rbf",
                                                                   metric="euclidean"))
             rows.append(Row(f"bind ICT face (9,409 vertices) to {len(labels)} markers", ours, base,
                             note="biharmonic on the mesh; baseline: Euclidean thin-plate RBF (scipy)"))
             if extra:
                 continue
             face = ict_face_vertices(binding)
-            geodesic = deform.bind(neutral, triangles, markers, method="rbf")
+            geodesic = bind.bind(neutral, triangles, markers, method="rbf")
             ours_errors = ict_errors(binding, neutral, deltas, indices, face)
             base_errors = ict_errors(baseline, neutral, deltas, indices, face)
             geodesic_errors = ict_errors(geodesic, neutral, deltas, indices, face)
@@ -139,16 +130,16 @@ def main():
             regions = core.regions.auto_assign(labels).region_map()
             for source, target in (("upper_lip", "lower_lip"), ("lower_lip", "upper_lip")):
                 rows.append(Row(f"ICT lip leakage {source} → {target}",
-                                deform.region_leakage(binding, labels, regions, source, target),
-                                deform.region_leakage(baseline, labels, regions, source, target), unit="",
+                                bind.region_leakage(binding, labels, regions, source, target),
+                                bind.region_leakage(baseline, labels, regions, source, target), unit="",
                                 note="mean motion of the other lip's vertices per unit lip-marker motion"))
     head = core.synth.default_head()
     labels, rest = core.synth.demo_rest_pose()
     modelled = [i for i, label in enumerate(labels) if label not in core.synth.REFERENCE_LABELS]
     labels, rest = [labels[i] for i in modelled], rest[modelled]
-    ours, binding = _timed(lambda: deform.bind(head.vertices, head.triangles, rest))
+    ours, binding = _timed(lambda: bind.bind(head.vertices, head.triangles, rest))
     rows.append(Row(f"bind the default head ({len(head.vertices):,} vertices) to {len(labels)} markers", ours,
-                    note=f"lip leakage {deform.region_leakage(binding, labels, _demo_lip_regions(labels)):.3f}"))
+                    note=f"lip leakage {bind.region_leakage(binding, labels, _demo_lip_regions(labels)):.3f}"))
     print_table("Preview: binding a face mesh to the markers", rows)
     print_table("Preview in Blender: playback and rendering", blender_rows())
 

@@ -167,3 +167,135 @@ def _load(path: Path) -> SampleFace:
         deltas[names.index(arkit_name(ict_name))] += ict_deltas[index]
     return SampleFace(vertices=arrays["vertices"], triangles=arrays["triangles"], expression_names=names,
                       deltas=deltas, ict_names=ict_names, ict_deltas=ict_deltas)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Where markers sit on the sample face, and the parts a preview adds (eyeballs, a mouth cavity)
+
+# Frontal (x, z) places in metres of the AnimFace labels on the face's left (+X) side (right-side labels mirror
+# them); each label's landmark is the front-most vertex within 2.5 mm of its place. Lip markers sit on the lips'
+# outer surface, clear of the line where the lips meet.
+ANIMFACE_LEFT_PLACES = {
+    "ForeHead_M": (0.0, 0.080), "ForeHead_L": (0.030, 0.076), "Leyebrow_Inside": (0.015, 0.053),
+    "Leyebrow_M": (0.032, 0.056), "Leyebrow_Outside": (0.048, 0.051), "Eyebrow_Center": (0.0, 0.046),
+    "NoseTop": (0.0, 0.025), "NoseHead": (0.0, 0.004), "NoseHead_L": (0.013, -0.002), "Leye_Up": (0.032, 0.0445),
+    "Leye_Down": (0.032, 0.026), "Leye_Inside": (0.017, 0.034), "Leye_Outside": (0.048, 0.036),
+    "Lcheek_Up": (0.039, 0.012), "Lcheek_Down": (0.035, -0.018), "Lcheek_Outside": (0.056, 0.002),
+    "Mouth_Up": (0.0, -0.027), "Mouth_UpL1": (0.012, -0.0285), "Mouth_Lend": (0.0255, -0.0338),
+    "Mouth_DownL": (0.012, -0.0385), "Mouth_Down": (0.0, -0.0395), "Chin": (0.0, -0.066),
+    "Chin_L1": (0.020, -0.062), "Chin_L2": (0.040, -0.050),
+}
+RIGHT_LABELS = {"ForeHead_L": "ForeHead_R", "Mouth_UpL1": "Mouth_UpR1", "Mouth_Lend": "Mouth_Rend",
+                "Mouth_DownL": "Mouth_DownR", "Chin_L1": "Chin_R1", "Chin_L2": "Chin_R2",
+                "NoseHead_L": "NoseHead_R", "Lcheek_Up": "Rcheek_up"}
+LANDMARK_REACH = 0.0025
+PART_NAMES = ("skin", "left_eyeball", "right_eyeball", "mouth_cavity")
+LOOK_NAMES = ("skin", "lip", "eye", "iris", "mouth")
+EYEBALL_RADIUS = 0.0125
+
+
+def animface_landmarks(face: SampleFace) -> dict[str, int]:
+    """AnimFace label → the sample-face vertex where that marker sits (41 labels)."""
+    places = dict(ANIMFACE_LEFT_PLACES)
+    for label, (x, z) in ANIMFACE_LEFT_PLACES.items():
+        if x > 0:
+            places[RIGHT_LABELS.get(label, "R" + label[1:])] = (-x, z)
+    out = {}
+    for label, (x, z) in places.items():
+        near = np.flatnonzero(np.hypot(face.vertices[:, 0] - x, face.vertices[:, 2] - z) < LANDMARK_REACH)
+        out[label] = int(near[np.argmin(face.vertices[near, 1])])
+    return out
+
+
+def boundary_loops(triangles) -> list[np.ndarray]:
+    """The mesh's open boundaries as vertex loops (the outline, the eye openings, the mouth opening)."""
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    _, inverse, counts = np.unique(np.sort(edges, axis=1), axis=0, return_inverse=True, return_counts=True)
+    following = {int(a): int(b) for a, b in edges[counts[inverse.ravel()] == 1]}
+    loops, seen = [], set()
+    for start in following:
+        if start in seen:
+            continue
+        loop, vertex = [], start
+        while vertex not in seen:
+            seen.add(vertex)
+            loop.append(vertex)
+            vertex = following[vertex]
+        loops.append(np.array(loop))
+    return loops
+
+
+@dataclass(frozen=True)
+class PreviewFace:
+    """The sample face with what a preview needs: ``vertices`` (N + extra, 3) and ``triangles``, the face first
+    (its N vertices unchanged, so the expression deltas apply to ``vertices[:N]``), then two eyeballs and a dark
+    mouth cavity behind the lips, separate parts the markers never move; ``parts`` (per vertex, into
+    :data:`PART_NAMES`), ``looks`` (per triangle, into :data:`LOOK_NAMES`), ``skin`` (the face's triangles)."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    parts: np.ndarray
+    looks: np.ndarray
+    skin: np.ndarray
+
+
+def preview_face(face: SampleFace) -> PreviewFace:
+    """Eyeballs in the eye openings and a mouth cavity behind the mouth opening (see :class:`PreviewFace`)."""
+    from .surface import uv_sphere
+
+    v, n = face.vertices, len(face.vertices)
+    openings = sorted(boundary_loops(face.triangles), key=len)[:3]            # two eyes, then the mouth
+    eyes = sorted(openings[:2], key=lambda loop: -v[loop, 0].mean())           # the left eye (+X) first
+    mouth = openings[2]
+    pieces_v, pieces_t, parts = [v], [face.triangles], [np.zeros(n, np.int8)]
+    offset = n
+    unit, faces, _, _ = uv_sphere((0, 0, 0), 1.0)
+    front = unit[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])                    # the sphere's pole toward -Y
+    for part, loop in enumerate(eyes, start=1):
+        rim = v[loop]
+        centre = rim.mean(axis=0) + np.array([0.0, EYEBALL_RADIUS - 0.0035, 0.0])
+        cornea = 1.0 + 0.09 * np.clip((-front[:, 1] - 0.85) / 0.15, 0, 1)      # a bulge where the iris is
+        pieces_v.append(centre + EYEBALL_RADIUS * front * cornea[:, None])
+        pieces_t.append(faces[:, [0, 2, 1]] + offset)
+        parts.append(np.full(len(unit), part, np.int8))
+        offset += len(unit)
+    lips = v[mouth]
+    size = np.ptp(lips, axis=0)
+    centre = lips.mean(axis=0) + np.array([0.0, 0.012, -0.008])
+    pieces_v.append(centre + front * np.array([0.55 * size[0], 0.012, 0.022]))
+    pieces_t.append(faces[:, [0, 2, 1]] + offset)
+    parts.append(np.full(len(unit), 3, np.int8))
+    vertices, triangles = np.vstack(pieces_v), np.vstack(pieces_t).astype(np.int64)
+    parts = np.concatenate(parts)
+    looks = np.zeros(len(triangles), np.int8)
+    part = parts[triangles[:, 0]]
+    centroid = vertices[triangles].mean(axis=1)
+    # The lips: the face within 1.2 cm (frontally) of the mouth opening's outline, in front of it.
+    lip_line = np.array([lips[:, 0], lips[:, 2]]).T
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(lip_line).query(centroid[:, [0, 2]])
+    lip_height = 0.0085 * np.clip(1 - (centroid[:, 0] / (0.62 * size[0])) ** 2, 0, 1)
+    looks[(part == 0) & (distance < lip_height) & (centroid[:, 1] < lips[:, 1].max() + 0.004)] = 1
+    for side in (1, 2):
+        eye = part == side
+        centre = vertices[parts == side].mean(axis=0)
+        facing = (centre[1] - centroid[:, 1]) / EYEBALL_RADIUS
+        looks[eye] = 2
+        looks[eye & (facing > 0.88)] = 3
+    looks[part == 3] = 4
+    return PreviewFace(vertices=vertices, triangles=triangles, parts=parts, looks=looks,
+                       skin=np.flatnonzero(part == 0))
+
+
+def template(face: SampleFace | None = None):
+    """The sample face as an alignment template (``core.align.Template``): its AnimFace landmarks, and the
+    centroid of each standard region's landmarks."""
+    from .align import Template
+    from .regions import auto_assign
+
+    face = face or load_sample_face()
+    landmarks = {label: face.vertices[index] for label, index in animface_landmarks(face).items()}
+    regions = auto_assign(list(landmarks)).region_map()
+    places = {region: np.mean([landmarks[label] for label in labels], axis=0) for region, labels in regions.items()}
+    return Template("sample face", face.vertices, face.triangles, np.arange(len(face.triangles)), landmarks, places)

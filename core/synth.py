@@ -23,6 +23,7 @@ import numpy as np
 
 from .mocap import Take
 from .regions import REGION_NAMES
+from .surface import uv_sphere as _sphere
 
 # Markers per region, and the label prefix each uses.
 _LAYOUT = {
@@ -99,7 +100,7 @@ REFERENCE_LAYOUT = np.array([[0.0, 0.040, 0.100], [0.0, -0.005, 0.120], [0.070, 
 def _rest_positions() -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Neutral marker positions on the default head's skin: each region's markers cast along -Z onto the
     front of the face, the reference markers (temples on the sides) moved to their nearest skin point."""
-    from .deform import SurfaceIndex
+    from .surface import SurfaceIndex
 
     head = default_head()
     skin = head.parts[head.triangles[:, 0]] == 0
@@ -372,23 +373,6 @@ def _face_relief(x, y):
     relief += lips * (0.005 * np.exp(-((y + 0.030) / 0.005) ** 2) + 0.006 * np.exp(-((y + 0.041) / 0.006) ** 2))
     relief -= lips * 0.004 * np.exp(-((y - MOUTH_Y) / 0.0015) ** 2)
     return relief
-
-
-def _sphere(centre, radius, n_lat=14, n_lon=24):
-    """A UV sphere (vertices, triangles), poles on the Z axis so the front pole faces the viewer."""
-    theta = np.linspace(0, np.pi, n_lat + 1)[1:-1]
-    phi = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
-    t, p = np.meshgrid(theta, phi, indexing="ij")
-    ring = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1).reshape(-1, 3)
-    unit = np.vstack([[0, 0, 1.0], ring, [0, 0, -1.0]])
-    faces = [[0, 1 + (j + 1) % n_lon, 1 + j] for j in range(n_lon)]
-    for i in range(n_lat - 2):
-        for j in range(n_lon):
-            a, b = 1 + i * n_lon + j, 1 + i * n_lon + (j + 1) % n_lon
-            faces += [[a, b, b + n_lon], [a, b + n_lon, a + n_lon]]
-    last, bottom = 1 + (n_lat - 2) * n_lon, len(unit) - 1
-    faces += [[bottom, last + j, last + (j + 1) % n_lon] for j in range(n_lon)]
-    return unit, np.asarray(faces, dtype=np.int64)[:, [0, 2, 1]], np.asarray(centre, dtype=np.float64), radius
 
 
 def _skin(n_columns=128):

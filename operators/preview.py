@@ -4,7 +4,7 @@
 space (through both objects' world matrices) and aligned to the surface by a similarity transform, one of:
 
 - ``AUTO``: rough placement as it is and PCA-axis candidates, each refined by ICP of the markers to the surface
-  (``core.deform.align_auto``); the mesh must be roughly placed over the markers (within ~45°);
+  (``core.align.align_auto``); the mesh must be roughly placed over the markers (within ~45°);
 - ``VERTEX_GROUPS``: a vertex group named after each marker label (at least 3); the group's heaviest vertex is
   the marker's place (Umeyama);
 - ``MAPPING``: a JSON file ``{"<label>": <vertex index>, ...}`` (at least 3 labels), the same way.
@@ -13,7 +13,7 @@ With no mesh, the default procedural head of ``core.synth`` is made and placed o
 give exact correspondences; other layouts are aligned by their regions' marker centroids onto the head's, then ICP
 on the skin; markers are projected onto the skin only). The residual alignment error is reported in the capture's
 mm (the mesh may be in any unit). From the UI the operator opens a dialog with the alignment, mapping and driving.
-``core.deform.bind`` then makes one linear map from markers to vertices, and every model
+``core.bind.bind`` then makes one linear map from markers to vertices, and every model
 blendshape becomes one shape key of the same name on the mesh (Basis + ``model.names``).
 
 **Driving.** The face's shape keys follow the model's shape keys either by one driver per key (``DRIVERS``, the
@@ -51,7 +51,8 @@ from bpy.props import EnumProperty, IntProperty, StringProperty
 from mathutils import Matrix
 
 from .. import schema
-from ..core import axes, deform, synth
+from ..core import align, axes, comparison, surface, synth
+from ..core import bind as face_bind
 from ..core.edits import changed_values
 from . import blend_data, compat
 from . import live as live_ops
@@ -166,8 +167,8 @@ class BindPlan:
     vertices: np.ndarray
     triangles: np.ndarray
     matrix_world: Matrix            # where the face object goes (the default head) or is
-    alignment: deform.Alignment     # its transform maps the markers (in mesh space) onto the surface
-    binding: deform.Binding
+    alignment: align.Alignment     # its transform maps the markers (in mesh space) onto the surface
+    binding: face_bind.Binding
     deltas: np.ndarray             # (K, N, 3) shape-key deltas in mesh space
     unit_mm: float                 # mesh units → mm of the capture (see _capture_mm)
 
@@ -187,9 +188,9 @@ AUTO_ADVICE = ("move, turn and scale the mesh roughly over the markers (about th
                "options")
 
 
-def _align(alignment: str, markers, labels, obj, vertices, triangles, mapping_path) -> deform.Alignment:
+def _align(alignment: str, markers, labels, obj, vertices, triangles, mapping_path) -> align.Alignment:
     if alignment == 'AUTO':
-        return deform.align_auto(markers, vertices, triangles)
+        return align.align_auto(markers, vertices, triangles)
     if alignment == 'VERTEX_GROUPS':
         pairs = vertex_group_correspondences(obj, labels)
         what = f"vertex groups named after markers on '{obj.name}'"
@@ -199,12 +200,12 @@ def _align(alignment: str, markers, labels, obj, vertices, triangles, mapping_pa
     if len(pairs) < MIN_CORRESPONDENCES:
         raise PreviewError(f"Alignment needs at least {MIN_CORRESPONDENCES} {what}; found {len(pairs)}")
     rows = [labels.index(label) for label in pairs]
-    result = deform.align_correspondences(markers[rows], vertices, np.array(list(pairs.values())))
+    result = align.align_correspondences(markers[rows], vertices, np.array(list(pairs.values())))
     result.method = f"{len(pairs)} correspondences"
     return result
 
 
-def _default_head_placement(model_obj, model) -> tuple[np.ndarray, np.ndarray, Matrix, deform.Alignment, np.ndarray]:
+def _default_head_placement(model_obj, model) -> tuple[np.ndarray, np.ndarray, Matrix, align.Alignment, np.ndarray]:
     """The default head's (vertices, triangles) in its own space, the world matrix putting it on the model's
     markers, the alignment's residual, and the skin's triangle indices (markers are projected onto the skin only,
     never onto an eyeball or the mouth cavity).
@@ -225,11 +226,11 @@ def _default_head_placement(model_obj, model) -> tuple[np.ndarray, np.ndarray, M
     shared = [region for region in model.regions if region in centroids]
     if len(common) >= MIN_CORRESPONDENCES:
         rows = [model.model_labels.index(label) for label in common]
-        transform = deform.umeyama(markers[rows], rest[[labels.index(label) for label in common]])
+        transform = align.umeyama(markers[rows], rest[[labels.index(label) for label in common]])
         method = f"default head, {len(common)} demo-marker correspondences"
     elif len(shared) >= MIN_CORRESPONDENCES:
         try:
-            result = deform.align_regions(markers, model.model_labels, model.regions, centroids, vertices,
+            result = align.align_regions(markers, model.model_labels, model.regions, centroids, vertices,
                                           skin_triangles)
         except ValueError as error:
             raise PreviewError(f"Cannot align the default head to '{model_obj.name}' by its regions: {error}"
@@ -240,16 +241,16 @@ def _default_head_placement(model_obj, model) -> tuple[np.ndarray, np.ndarray, M
         spread = np.sqrt(((markers - markers.mean(0)) ** 2).sum(1).mean())
         head_spread = np.sqrt(((rest - rest.mean(0)) ** 2).sum(1).mean())
         scale = head_spread / spread
-        start = deform.Similarity(scale, np.eye(3), rest.mean(0) - scale * markers.mean(0))
-        transform = deform.align_icp(markers, vertices, skin_triangles, initial=start).transform
+        start = align.Similarity(scale, np.eye(3), rest.mean(0) - scale * markers.mean(0))
+        transform = align.align_icp(markers, vertices, skin_triangles, initial=start).transform
         method = "default head, centred and ICP"
     # The head object's matrix: world ← head space = model world ∘ transform⁻¹.
     inverse = np.linalg.inv(transform.matrix())
     matrix = Matrix((np.asarray(model_obj.matrix_world) @ inverse).tolist())
     moved = transform.apply(markers)
-    _, _, _, distance = deform.SurfaceIndex(vertices, skin_triangles).nearest(moved)
+    _, _, _, distance = surface.SurfaceIndex(vertices, skin_triangles).nearest(moved)
     # In head units (the report scales them to world mm); identity: the head is placed so the markers are on it.
-    residual = deform.Alignment(deform.Similarity(), float(np.sqrt((distance ** 2).mean())), float(distance.max()),
+    residual = align.Alignment(align.Similarity(), float(np.sqrt((distance ** 2).mean())), float(distance.max()),
                                 method)
     return vertices, head.triangles, matrix, residual, skin
 
@@ -296,11 +297,11 @@ def plan_bind(context, model_name: str, mesh_name: str, alignment: str, mapping_
         vertices, triangles, matrix, result, surface = _default_head_placement(model_obj, model)
         aligned, linear = markers_in_mesh_space(model_obj, model, matrix)
     try:
-        binding = deform.bind(vertices, triangles, aligned, surface=surface)
+        binding = face_bind.bind(vertices, triangles, aligned, surface=surface)
     except ValueError as error:
         advice = f"; {AUTO_ADVICE}" if mesh_name and alignment == 'AUTO' else ""
         raise PreviewError(f"Cannot bind '{mesh_name or 'the default head'}': {error}{advice}") from error
-    deltas = deform.shape_key_deltas(binding, model.basis, model.standard_deviations, linear)
+    deltas = face_bind.shape_key_deltas(binding, model.basis, model.standard_deviations, linear)
     return BindPlan(model_obj, model, face, vertices, triangles, matrix, result, binding, deltas,
                     unit_mm=_capture_mm(model_obj, matrix, result.transform.scale))
 
@@ -530,7 +531,7 @@ def comparison_values(model_obj, fresh: bool = True) -> tuple[np.ndarray, dict[s
         edited[rows[found]] |= stored["edited"][found].astype(bool)
     edited &= valid[:, None]
     fill = np.where(valid[:, None], 0.0, np.nan)
-    weights = deform.comparison_weights(np.nan_to_num(original) + fill, np.nan_to_num(current) + fill, edited)
+    weights = comparison.comparison_weights(np.nan_to_num(original) + fill, np.nan_to_num(current) + fill, edited)
     return frames, {panel: model.weights_to_values(w) for panel, w in weights.items()}
 
 
@@ -607,7 +608,7 @@ def build_comparison(context, model_obj, display: str):
     width = step / PANEL_STEP
     sphere = bpy.data.meshes.new(f"{model_obj.name} Comparison Point")
     _write_icosphere(sphere, 0.012 * width)
-    for i, panel in enumerate(deform.COMPARISON_PANELS):
+    for i, panel in enumerate(comparison.COMPARISON_PANELS):
         offset = Matrix.Translation(((i + 1) * step, 0.0, 0.0))
         copies = []
         if face is not None:
@@ -653,13 +654,13 @@ def _panel_objects(coll, roles) -> list:
 
 
 def _add_labels(coll, model_obj, face) -> None:
-    for panel in deform.COMPARISON_PANELS:
+    for panel in comparison.COMPARISON_PANELS:
         shown = [o for o in coll.objects if o.get(schema.COMPARISON_PANEL_KEY) == panel and
                  o.get(schema.COMPARISON_ROLE_KEY) in ("face", "points")]
         corners = np.vstack([_apply(o.matrix_world, np.array(o.bound_box)) for o in shown])
         lo, hi = corners.min(axis=0), corners.max(axis=0)
         curve = bpy.data.curves.new(f"{model_obj.name} {panel} label", 'FONT')
-        curve.body = deform.COMPARISON_LABELS[panel]
+        curve.body = comparison.COMPARISON_LABELS[panel]
         curve.align_x, curve.align_y = 'CENTER', 'BOTTOM'
         curve.size = 0.09 * float(hi[0] - lo[0])
         label = _new_object(curve.name, curve, coll, panel, "label", model_obj)
@@ -813,7 +814,7 @@ def frame_camera(coll, model_obj, resolution: tuple[int, int]):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     corners = np.vstack([_apply(o.evaluated_get(depsgraph).matrix_world,
                                 np.array(o.evaluated_get(depsgraph).bound_box)) for o in shown])
-    centre, scale = deform.orthographic_frame(corners, resolution[0] / resolution[1],
+    centre, scale = comparison.orthographic_frame(corners, resolution[0] / resolution[1],
                                               step=float(coll.get(schema.COMPARISON_STEP_KEY, 0.0)),
                                               pixels=max(resolution))
     camera.data.type = 'ORTHO'

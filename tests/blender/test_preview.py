@@ -72,7 +72,7 @@ def test_bind_default_head_drivers_follow_the_model(projected, run_op, core, ble
     markers = np.asarray(obj.matrix_world) @ np.c_[model.mean.reshape(-1, 3), np.ones(len(model.model_labels))].T
     basis = blend_data.vertex_positions(face.data)
     world = (np.asarray(face.matrix_world) @ np.c_[basis, np.ones(len(basis))].T).T[:, :3]
-    _, _, _, distance = core.deform.SurfaceIndex(world, preview_ops.mesh_triangles(face.data)).nearest(markers[:3].T)
+    _, _, _, distance = core.surface.SurfaceIndex(world, preview_ops.mesh_triangles(face.data)).nearest(markers[:3].T)
     assert distance.max() < 0.002
     # Scrubbing: the face's values equal the model's on every frame, and its mesh is basis + Σ value·delta.
     for frame in (5, 40, 90):
@@ -387,9 +387,9 @@ def test_binding_keeps_the_users_own_shape_keys_and_their_animation(projected, r
     model = model_ops.get_model(obj)
     from mathutils import Matrix
 
-    far, _ = _head_object(core, blend_data, "Far Head")                  # nowhere near the markers
+    far, _ = _head_object(core, blend_data, "Far Head")                  # 1.6 m below the markers, same way up
     out = run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name, mesh=far.name, alignment='AUTO')
-    assert not out.finished and any("roughly over the markers" in m for m in out.messages("ERROR"))
+    assert out.finished and any("as placed" in m and "residual RMS 0." in m for m in out.messages("INFO"))
     head_obj, _ = _head_object(core, blend_data, "Own Head", Matrix.Translation((0.0, 0.0, 1.60)))
     head_obj.shape_key_add(name="Basis")
     smile = head_obj.shape_key_add(name="MySmile")
