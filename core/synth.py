@@ -563,3 +563,19 @@ def demo_take(seconds: float = 20.0, rate: float = 120.0, seed: int = 0) -> Demo
     return DemoTake(labels=labels, positions=positions, rate=rate, first_frame=1, source_units="m",
                     source_path="core.synth.demo_take", regions=regions,
                     reference_labels=list(REFERENCE_LABELS))
+
+
+@functools.cache
+def head_template():
+    """The default head as an alignment template (``core.align.Template``) in Blender's axes (Z up, facing -Y):
+    the demo markers' rest places, its regions' centroids, markers on the skin only."""
+    from .align import Template
+    from .axes import to_blender
+
+    head = default_head()
+    labels, rest = demo_rest_pose()
+    places = {region: to_blender(c) for region, c in demo_region_centroids().items()}
+    return Template("default head", to_blender(head.vertices), head.triangles,
+                    np.flatnonzero(head.parts[head.triangles[:, 0]] == 0),
+                    dict(zip(labels, to_blender(rest), strict=True)), places)
+
