@@ -25,7 +25,7 @@ import bpy
 import numpy as np
 
 from .. import schema
-from ..core import edit_spec, planning
+from ..core import comparison, edit_spec, planning
 from ..core import report as core_report
 from ..core.propagate import METHODS
 from ..operators import blend_data
@@ -257,11 +257,32 @@ def _build_props(args) -> dict:
                 "skip_gaps": not args.refuse_gaps}
 
 
+def bind_face(model: str = "", mesh: str = "", alignment: str = "AUTO", mapping: str = "",
+              face: str = "SAMPLE_FACE") -> None:
+    call("orthoface.bind_face_mesh", "bind", model=model, mesh=mesh, alignment=alignment, mapping_path=mapping,
+         default_face=face)
+
+
+def render_largest_motion(path: Path, model_name: str = "") -> int:
+    """Render the face comparison to ``path`` at the frame where the projected take moves the markers furthest
+    from the model's mean; returns that frame."""
+    obj = model_object(model_name)
+    snapshot = model_ops.load_stored(obj, schema.SNAPSHOT_KEY)
+    if snapshot is None:
+        raise CommandError(f"model '{obj.name}' has no projected take to preview")
+    weights = np.where(snapshot["valid"].astype(bool)[:, None], snapshot["weights"], np.nan)
+    frame = comparison.largest_motion_frame(snapshot["frames"], weights)
+    call("orthoface.render_preview", "preview", model=obj.name, filepath=str(path.resolve()), frame_start=frame,
+         display='FACE')
+    return frame
+
+
 def cmd_run(args, results: list) -> None:
     take_file = _existing(args.take_file, "the take", cli_parser.TAKE_TYPES)
     out = Path(args.out)
     curves = not args.no_curves and operator_available("orthoface.fit_curves")
-    total = 7 if curves else 6
+    face = not args.no_face and operator_available("orthoface.render_preview")
+    total = 6 + curves + 2 * face
     new_file()
     with Step(1, total, f"import {take_file.name}" + ("" if args.no_stabilize else " and remove head motion")):
         take = import_take(str(take_file), stabilize=not args.no_stabilize, up_axis=args.up_axis,
@@ -281,6 +302,14 @@ def cmd_run(args, results: list) -> None:
         step += 1
     elif not args.no_curves:
         progress("curve fit skipped: not available in this build")
+    if face:
+        with Step(step, total, "bind the sample face"):
+            bind_face(model)
+        out.mkdir(parents=True, exist_ok=True)
+        with Step(step + 1, total, f"render {core_report.PREVIEW_IMAGE}"):
+            frame = render_largest_motion(out / core_report.PREVIEW_IMAGE, model)
+        results.append(f"wrote {out / core_report.PREVIEW_IMAGE} (frame {frame}, the largest motion)")
+        step += 2
     with Step(step, total, "save"):
         blend = save(out / f"{take_file.stem}.blend")
     results.append(f"wrote {blend}")
@@ -481,6 +510,15 @@ def cmd_render(args, results: list) -> None:
         results.append(f"wrote {save(args.save)}")
 
 
+def cmd_bind(args, results: list) -> None:
+    if not operator_available("orthoface.bind_face_mesh"):
+        raise CommandError("bind is not available in this build of OrthoFace")
+    open_input(args)
+    with Step(0, 0, f"bind {args.mesh or 'the sample face'}"):
+        bind_face(args.model, args.mesh, args.alignment, args.mapping, args.face)
+    results.append(f"wrote {save(args.save)}")
+
+
 def cmd_report(args, results: list) -> None:
     open_input(args)
     with Step(0, 0, "quality report"):
@@ -492,7 +530,7 @@ COMMANDS = {
     "run": cmd_run, "import": cmd_import, "stabilize": cmd_stabilize, "regions": cmd_regions,
     "fill-gaps": cmd_fill_gaps, "build": cmd_build,
     "project": cmd_project, "propagate": cmd_propagate, "fit-curves": cmd_fit_curves, "bake": cmd_bake,
-    "export": cmd_export, "render": cmd_render, "report": cmd_report,
+    "export": cmd_export, "bind": cmd_bind, "render": cmd_render, "report": cmd_report,
 }
 
 

@@ -76,13 +76,16 @@ def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:
                                    formatter_class=_Formatter)
 
     run = command("run", "the whole job on one take: import, stabilise, regions, build, project, fit curves, "
-                         "report", "Import TAKE with head stabilisation, assign regions automatically, build the "
-                                   "model, project the take, fit curves (when this build has them), save "
-                                   "DIR/<take>.blend and write DIR/report.md, DIR/report.json and the plots.")
+                         "preview, report", "Import TAKE with head stabilisation, assign regions automatically, build "
+                                            "the model, project the take, fit curves (when this build has them), bind "
+                                            "the sample face and render DIR/preview.png at the frame of largest "
+                                            "motion, save DIR/<take>.blend and write DIR/report.md (linking the "
+                                            "preview), DIR/report.json and the plots.")
     run.add_argument("take_file", metavar="TAKE", help="a .c3d, .trc or .csv take")
     run.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     run.add_argument("--no-stabilize", action="store_true", help="keep the head motion in the markers")
     run.add_argument("--no-curves", action="store_true", help="skip the curve fit")
+    run.add_argument("--no-face", action="store_true", help="bind no face and render no preview.png")
     _curve_tolerance(run, "--curve-tolerance")
     _import_options(run)
     _build_options(run)
@@ -191,6 +194,21 @@ def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:
                         help="show the bound face or the markers (default: as the file shows it)")
     render.add_argument("--save", metavar="OUT.blend",
                         help="also save the .blend (the comparison and its camera are made when missing)")
+
+    bind = command("bind", "bind a face mesh to the model (default: the sample face), its shape keys driven by it",
+                   "Bind a face mesh (--mesh, an object in the file) or the sample face to the model's markers: one "
+                   "shape key per blendshape, driven by the model's weights. Then render shows faces.")
+    _input(bind)
+    _model(bind)
+    _save(bind)
+    bind.add_argument("--mesh", default="", metavar="NAME", help="the face mesh object (default: make the sample face)")
+    bind.add_argument("--alignment", choices=("AUTO", "AS_PLACED", "VERTEX_GROUPS", "MAPPING"), default="AUTO",
+                      help="how the markers go onto --mesh: AUTO (the mesh as placed, then PCA starts), AS_PLACED "
+                           "(no fit), VERTEX_GROUPS (one group per marker label), MAPPING (--mapping)")
+    bind.add_argument("--mapping", default="", metavar="FILE.json",
+                      help='for --alignment MAPPING: {"label": vertex index, ...}')
+    bind.add_argument("--face", choices=("SAMPLE_FACE", "DEMO_HEAD"), default="SAMPLE_FACE",
+                      help="the face made when no --mesh is given (default: the ICT-FaceKit sample face)")
 
     report = command("report", "write the model's quality report: report.md, report.json and PNG plots")
     _input(report)

@@ -86,3 +86,16 @@ def merge_edit_mask(frames, edited, stored_frames, stored_edited, valid) -> np.n
             found = (rows < frames.size) & (frames[np.minimum(rows, frames.size - 1)] == stored_frames)
             out[rows[found]] |= stored_edited[found].astype(bool)
     return out & np.asarray(valid, dtype=bool)[:, None]
+
+
+def largest_motion_frame(frames, weights) -> int:
+    """The frame (of ``frames`` (F,)) whose weights (F, K) move the markers furthest from the model's mean: the
+    blendshapes are orthonormal, so that displacement's norm is the weights' norm. Frames with NaN weights are
+    skipped; ValueError when none is left."""
+    frames, weights = np.asarray(frames), np.asarray(weights, dtype=np.float64)
+    if weights.ndim != 2 or weights.shape[0] != frames.shape[0]:
+        raise ValueError(f"weights {weights.shape} must have one row per frame ({frames.shape[0]})")
+    norm = np.linalg.norm(weights, axis=1)
+    if not np.isfinite(norm).any():
+        raise ValueError("no frame has valid weights")
+    return int(frames[np.nanargmax(np.where(np.isfinite(norm), norm, np.nan))])

@@ -321,6 +321,7 @@ def json_ready(value):
 
 # ----------------------------------------------------------------------------------------------- output
 
+PREVIEW_IMAGE = "preview.png"
 PLOTS = {
     "variance": "variance.png",
     "held_out": "held_out.png",
@@ -386,10 +387,14 @@ def _percent(value) -> str:
 
 
 def render_markdown(figures: Mapping, plots: Mapping[str, str] | None = None) -> str:
-    """The report as Markdown; ``plots`` maps chart name → (relative) image path to embed."""
+    """The report as Markdown; ``plots`` maps chart name → (relative) image path to embed (``"preview"``: the
+    face comparison, shown first)."""
     plots = plots or {}
     take, model = figures["take"], figures["model"]
     lines = [f"# OrthoFace quality report{': ' + take['name'] if take['name'] else ''}", ""]
+    if "preview" in plots:
+        lines += [f"![Preview: original capture | edit only | edit + propagation, at the frame of largest motion]"
+                  f"({plots['preview']})", ""]
     lines += [f"Take: {take['frames']} frames at {take['rate']:g} Hz ({take['frames'] / take['rate']:.1f} s), "
               f"{take['gap_frames']} with gaps. Model: {model['components']} blendshapes over {model['markers']} "
               f"markers in {len(model['regions'])} regions, fitted on {model['fit_frames']} frames. "
@@ -493,6 +498,8 @@ def write_report(figures: Mapping, directory, stem: str = "report") -> dict[str,
     paths["json"].write_text(json.dumps(figures, indent=1, allow_nan=False) + "\n", encoding="utf-8")
     paths["markdown"] = directory / f"{stem}.md"
     relative = {name: path.name for name, path in paths.items() if name in PLOTS}
+    if (directory / PREVIEW_IMAGE).is_file():              # the face comparison `run` renders beside the report
+        relative["preview"] = PREVIEW_IMAGE
     paths["markdown"].write_text(render_markdown(figures, relative), encoding="utf-8")
     return paths
 

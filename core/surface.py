@@ -125,3 +125,18 @@ def uv_sphere(centre, radius, n_lat=14, n_lon=24):
     last, bottom = 1 + (n_lat - 2) * n_lon, len(unit) - 1
     faces += [[bottom, last + j, last + (j + 1) % n_lon] for j in range(n_lon)]
     return unit, np.asarray(faces, dtype=np.int64)[:, [0, 2, 1]], np.asarray(centre, dtype=np.float64), radius
+
+
+def largest_component(vertices, triangles) -> np.ndarray:
+    """Indices of the triangles of the mesh's largest connected part (by triangle count): the skin of a face whose
+    eyeballs and mouth cavity are separate parts."""
+    import scipy.sparse as sparse
+    from scipy.sparse.csgraph import connected_components
+
+    vertices, triangles = check_mesh(vertices, triangles)
+    n = len(vertices)
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]]])
+    graph = sparse.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    owner = label[triangles[:, 0]]
+    return np.flatnonzero(owner == np.bincount(owner).argmax())

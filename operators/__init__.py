@@ -21,7 +21,10 @@ MODULES = (
     "curves",
     "backups",
     "gapfill",
-    "preview",
+    "bind",
+    "sample_face",
+    "comparison",
+    "render",
     "report",
 )
 

@@ -567,6 +567,45 @@ def add_shape_keys(obj, names: Sequence[str], coordinates, *, slider_min: float 
     return blocks
 
 
+def drive_shape_keys(face_key, model_key, names: Sequence[str], driving: str) -> None:
+    """Make ``face_key``'s blocks ``names`` follow ``model_key``'s: one driver each ('DRIVERS': a SUM of one
+    variable, no Python expression: the fast path) or the model key's own action and slot ('ACTION'). Drivers and
+    a shared action from an earlier call are removed first (a shared action is only ever ours, never the user's).
+    'ACTION' needs ``model_key`` to have an action (ValueError otherwise)."""
+    if face_key.animation_data is not None:
+        for name in names:
+            face_key.key_blocks[name].driver_remove("value")
+        shared = model_key.animation_data.action if model_key.animation_data is not None else None
+        if face_key.animation_data.action is not None and face_key.animation_data.action == shared:
+            face_key.animation_data.action = None
+    if driving == 'ACTION':
+        source = model_key.animation_data
+        if source is None or source.action is None:
+            raise ValueError(f"'{model_key.user.name}' has no shape-key action to share")
+        target = face_key.animation_data or face_key.animation_data_create()
+        target.action = source.action
+        if LAYERED_ACTIONS:
+            target.action_slot = source.action_slot
+        return
+    for name in names:
+        driver = face_key.key_blocks[name].driver_add("value").driver
+        driver.type = 'SUM'
+        variable = driver.variables.new()
+        variable.name, variable.type = "weight", 'SINGLE_PROP'
+        variable.targets[0].id_type = 'KEY'
+        variable.targets[0].id = model_key
+        variable.targets[0].data_path = shape_key_data_path(name)
+
+
+def clear_shape_key_animation(key, names: Sequence[str]) -> None:
+    """Remove the drivers of ``key``'s blocks ``names`` and unassign its action (before a comparison panel's own
+    keys are written)."""
+    if key.animation_data is not None:
+        for name in names:
+            key.key_blocks[name].driver_remove("value")
+        key.animation_data.action = None
+
+
 def shape_key_coordinates(block) -> np.ndarray:
     """(N, 3) float64 coordinates of a shape key block, in bulk."""
     buffer = np.empty(3 * len(block.data), dtype=np.float32)

@@ -492,13 +492,13 @@ def _refuse_undisplayable(obj, model, state: LiveState, live: live_edits.LiveEdi
 
 
 # Called with the model object after every propagation that wrote curves (e.g. the face comparison refreshing
-# its "edit only" panel, operators/preview.py). A listener never raises.
+# its "edit only" panel, operators/comparison.py). A listener never raises.
 PROPAGATION_LISTENERS: list = []
 
 
 def _record_animator_edits(obj, frames, changed) -> None:
     """Remember which weights the animator changed (``changed`` (F, K) on ``frames``, before propagation moves the
-    others) and count the propagations: what the face comparison's "edit only" panel shows (operators/preview.py)."""
+    others) and count the propagations: what the face comparison's "edit only" panel shows (operators/comparison.py)."""
     try:
         stored = blend_data.load_arrays(obj, schema.ANIMATOR_EDITS_KEY)
     except ValueError:                      # damaged: start the record afresh rather than refuse to propagate

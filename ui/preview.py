@@ -4,7 +4,8 @@ import bpy
 
 from .. import schema
 from ..operators import base
-from ..operators import preview as preview_ops
+from ..operators import bind as bind_ops
+from ..operators import comparison as comparison_ops
 from .panels import _OrthoFacePanel
 
 
@@ -22,7 +23,7 @@ class VIEW3D_PT_orthoface_preview(_OrthoFacePanel, bpy.types.Panel):
             layout.label(text="Build a model first", icon='INFO')
             return
         box = layout.box()
-        faces = preview_ops.bound_faces(model_obj)
+        faces = bind_ops.bound_faces(model_obj)
         active = context.active_object
         if active is not None and active.type == 'MESH' and active is not model_obj and \
                 schema.COMPARISON_KEY not in active:
@@ -32,12 +33,16 @@ class VIEW3D_PT_orthoface_preview(_OrthoFacePanel, bpy.types.Panel):
             op.model, op.mesh = model_obj.name, active.name
             op = row.operator_menu_enum("orthoface.bind_face_mesh", "alignment", text="", icon='DOWNARROW_HLT')
             op.model, op.mesh = model_obj.name, active.name
-        op = box.operator("orthoface.bind_face_mesh", text="Bind Default Head", icon='USER')
-        op.model, op.mesh = model_obj.name, ""
+        row = box.row(align=True)
+        op = row.operator("orthoface.bind_face_mesh", text="Bind Sample Face", icon='USER')
+        op.model, op.mesh, op.default_face = model_obj.name, "", 'SAMPLE_FACE'
+        op = row.operator("orthoface.bind_face_mesh", text="Demo Head")
+        op.model, op.mesh, op.default_face = model_obj.name, "", 'DEMO_HEAD'
+        box.operator("orthoface.add_sample_face", icon='ADD')
         for face in faces:
             box.label(text=f"{face.name}: {face.get(schema.FACE_ALIGNMENT_KEY, '')}", icon='CHECKMARK')
         box = layout.box()
-        coll = preview_ops.comparison_collection(model_obj)
+        coll = comparison_ops.comparison_collection(model_obj)
         row = box.row(align=True)
         shown = coll.get(schema.COMPARISON_ROLE_KEY, "") if coll is not None else ""
         for display, icon in (('FACE', 'USER'), ('POINTS', 'PARTICLE_POINT')):

@@ -139,3 +139,28 @@ def import_and_project(run_op, path):
     obj = bpy.data.objects[f"{coll.name} Model"]
     assert run_op(bpy.ops.orthoface.project_take, take=coll.name, model=obj.name).finished
     return coll, obj
+
+
+def _operators_module(module):
+    @pytest.fixture
+    def fixture(addon):
+        return sys.modules[addon.__name__ + ".operators." + module]
+    return fixture
+
+
+# The face-preview operator modules (tests/blender/test_bind.py, test_comparison.py, test_render.py, ...).
+bind_ops = _operators_module("bind")
+comparison_ops = _operators_module("comparison")
+render_ops = _operators_module("render")
+sample_face_ops = _operators_module("sample_face")
+model_ops = _operators_module("model")
+
+
+@pytest.fixture
+def projected(scene, run_op, core, tmp_path):
+    """(take, model object): the demo take (2 s at 60 Hz) imported, its regions assigned, built and projected."""
+    from test_model_ops import build_and_project, import_demo
+
+    take, coll = import_demo(run_op, core, tmp_path, seconds=2.0, rate=60.0)
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    return take, build_and_project(run_op, coll)

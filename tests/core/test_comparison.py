@@ -76,3 +76,11 @@ def test_edit_mask_merges_the_propagation_record_on_matching_frames_only():
     wrong_width = comparison.merge_edit_mask(frames, edited, record_frames, np.ones((3, 5), bool), valid)
     assert wrong_width.tolist() == edited.tolist()
     assert comparison.merge_edit_mask(frames, edited, None, None, valid).tolist() == edited.tolist()
+
+
+def test_largest_motion_frame_is_the_furthest_from_the_mean():
+    frames = np.array([100, 101, 102, 103])
+    weights = np.array([[0.1, 0.0], [np.nan, np.nan], [0.0, -0.5], [0.3, 0.3]])
+    assert comparison.largest_motion_frame(frames, weights) == 102
+    with pytest.raises(ValueError, match="no frame"):
+        comparison.largest_motion_frame(frames[:1], weights[1:2])

@@ -195,6 +195,10 @@ def test_written_report_has_markdown_json_and_pictures(demo, tmp_path):
         assert image.shape[0] > 300 and image.shape[1] > 600
         data_ink = np.all(image == plot.PALETTE[0], axis=-1).mean()
         assert data_ink > 0.002, f"{name}: hardly any data drawn"       # bars or a line, not just axes
+    assert report.PREVIEW_IMAGE not in markdown                          # no preview beside it: no link
+    (tmp_path / report.PREVIEW_IMAGE).write_bytes(b"")                   # `cli run` renders one there
+    markdown = report.write_report(figures, tmp_path)["markdown"].read_text()
+    assert f"]({report.PREVIEW_IMAGE})" in markdown.split("## Variance kept")[0]      # linked, first
 
 
 def test_protocol_stretches_cap_the_pairs_and_spread_over_the_runs():

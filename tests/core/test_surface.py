@@ -35,3 +35,8 @@ def test_surface_index_is_exact_against_brute_force(head):
         brute, _ = surface.closest_points_on_triangles(np.repeat(p[None], len(tri), 0), head.vertices[tri[:, 0]],
                                                       head.vertices[tri[:, 1]], head.vertices[tri[:, 2]])
         assert distance[i] <= np.linalg.norm(brute - p, axis=1).min() + 1e-12
+
+
+def test_largest_component_is_the_skin(head):
+    skin = surface.largest_component(head.vertices, head.triangles)
+    assert np.array_equal(skin, np.flatnonzero(head.parts[head.triangles[:, 0]] == 0))
