@@ -148,7 +148,7 @@ def _operators_module(module):
     return fixture
 
 
-# The face-preview operator modules (tests/blender/test_bind.py, test_comparison.py, test_render.py, ...).
+# The face-preview operator modules (tests/blender/test_bind_ops.py, test_comparison_ops.py, test_render_ops.py, ...).
 bind_ops = _operators_module("bind")
 comparison_ops = _operators_module("comparison")
 render_ops = _operators_module("render")

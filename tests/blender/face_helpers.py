@@ -1,5 +1,5 @@
-"""Helpers of the face-preview tests (tests/blender/test_bind.py, test_comparison.py, test_render.py,
-test_sample_face.py): evaluated meshes, shape-key values, an edit, reading renders (fixtures: conftest.py)."""
+"""Helpers of the face-preview tests (tests/blender/test_bind_ops.py, test_comparison_ops.py, test_render_ops.py,
+test_sample_face_ops.py): evaluated meshes, shape-key values, an edit, reading renders (fixtures: conftest.py)."""
 
 import bpy
 import numpy as np
