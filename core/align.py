@@ -36,8 +36,8 @@ PLACED_REACH = 0.5
 PLACED_TURN = 30.0
 MIN_CORRESPONDENCES = 3
 # ICP along a smooth face converges slowly once close: a template fit (the default bind) may take this many steps
-# per phase (about 0.5 s for 40 markers on the sample face).
-TEMPLATE_ITERATIONS = 200
+# per phase (about 1 s for 36 markers on the sample face).
+TEMPLATE_ITERATIONS = 100
 
 
 
@@ -186,7 +186,11 @@ def align_as_placed(markers, vertices, triangles, surface: SurfaceIndex | None =
     _, _, _, distance = surface.nearest(markers)
     return Alignment(Similarity(), float(np.sqrt((distance ** 2).mean())), float(distance.max()), "as placed")
 
-POINT_TO_POINT_WEIGHT = 0.05
+
+# Weight of the point-to-point rows against the point-to-plane ones in an ICP step: just enough to pin what the
+# planes leave free (a sphere's rotation); more drags the markers toward stale nearest points and stalls the fit
+# (0.05 left 4.1 mm on the EyebrowsMoCap markers where 0.001 reaches 3.2 mm).
+POINT_TO_POINT_WEIGHT = 0.001
 
 
 def _point_to_plane_step(moved, targets, normals, with_scale: bool, with_rotation: bool = True) -> Similarity:
@@ -392,8 +396,13 @@ def place_on_template(markers, labels: Sequence[str], regions: Mapping[str, Sequ
     shared = [region for region in regions if region in template.region_places and any(
         label in labels for label in regions[region])]
     if len(common) >= MIN_CORRESPONDENCES:
-        start = umeyama(markers[[list(labels).index(label) for label in common]],
-                        np.array([template.landmarks[label] for label in common]))
+        pairs = (markers[[list(labels).index(label) for label in common]],
+                 np.array([template.landmarks[label] for label in common]))
+        start = umeyama(*pairs)
+        # Landmarks are another face's marker places: their scale can be 25% off (EyebrowsMoCap: 0.77 where the
+        # surface fit settles at 1.01) and a fit from it slides. Markers in the template's units start rigid.
+        if 1 / AUTO_UNIT_RATIO < start.scale < AUTO_UNIT_RATIO:
+            start = umeyama(*pairs, with_scale=False)
         method = f"{template.name}, {len(common)} marker correspondences + ICP"
     elif len(shared) >= MIN_CORRESPONDENCES:
         result = align_regions(markers, labels, regions, template.region_places, None, None, TEMPLATE_ITERATIONS,

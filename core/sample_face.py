@@ -261,8 +261,9 @@ def preview_face(face: SampleFace) -> PreviewFace:
         offset += len(unit)
     lips = v[mouth]
     size = np.ptp(lips, axis=0)
-    centre = lips.mean(axis=0) + np.array([0.0, 0.012, -0.008])
-    pieces_v.append(centre + front * np.array([0.55 * size[0], 0.012, 0.022]))
+    # Set back from the lips (its front 4 mm behind the opening), so that an open mouth shows darkness, not a ball.
+    centre = lips.mean(axis=0) + np.array([0.0, 0.022, -0.008])
+    pieces_v.append(centre + front * np.array([0.55 * size[0], 0.018, 0.022]))
     pieces_t.append(faces[:, [0, 2, 1]] + offset)
     parts.append(np.full(len(unit), 3, np.int8))
     vertices, triangles = np.vstack(pieces_v), np.vstack(pieces_t).astype(np.int64)

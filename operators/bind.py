@@ -58,7 +58,7 @@ DEFORM_ONLY_MODIFIERS = frozenset({
 })
 # Colours of the default faces (Workbench shows material colours), by look name.
 LOOK_COLOURS = {"skin": (0.80, 0.62, 0.52, 1.0), "brow": (0.22, 0.14, 0.09, 1.0), "lip": (0.62, 0.30, 0.28, 1.0),
-                "eye": (0.92, 0.92, 0.90, 1.0), "iris": (0.18, 0.26, 0.35, 1.0), "mouth": (0.12, 0.03, 0.03, 1.0)}
+                "eye": (0.92, 0.92, 0.90, 1.0), "iris": (0.18, 0.26, 0.35, 1.0), "mouth": (0.05, 0.012, 0.014, 1.0)}
 
 
 class PreviewError(OrthoFaceError):

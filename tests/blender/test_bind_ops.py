@@ -288,3 +288,94 @@ def test_ict_face_on_animface_takes(scene, run_op, core, blend_data, model_ops, 
     moved = np.linalg.norm(evaluated_vertices(face) - blend_data.vertex_positions(face.data), axis=1)
     assert moved.max() > 0.003 and np.isfinite(moved).all()
     print(f"{take_name} frame {frame}: {image_path}, max vertex motion {moved.max() * 1e3:.1f} mm")
+
+
+# ------------------------------------------------------------------------------------------ the sample face
+
+@pytest.mark.parametrize("take_name", ["JawMoCap.c3d", "CheeksMoCap.c3d", "EyebrowsMoCap.c3d"])
+def test_the_sample_face_binds_to_every_animface_take_by_default(scene, run_op, core, blend_data, model_ops, bind_ops,
+                                                                 take_name):
+    """No mesh given: the sample face, placed by its AnimFace landmarks. The residual stays under a bound measured
+    on the three takes; on the take's frame of largest motion the face moves the way the markers do and about as
+    far; the parts no marker reaches (the back of the neck, the eyeballs, the mouth cavity) do not move."""
+    assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(animface_path(take_name)), stabilize=True).finished
+    coll = next(c for c in bpy.data.collections if c.get("orthoface_take"))
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    out = run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name)
+    assert out.finished, out
+    face = bpy.data.objects[f"{obj.name} Face"]
+    print(f"{take_name}: {face['orthoface_face_alignment']}")
+    assert "sample face, 36 marker correspondences" in face["orthoface_face_alignment"]
+    assert rms_mm(face) < 4.0                                   # measured 3.1-3.5 mm RMS
+    plan = bind_ops.plan_bind(bpy.context, obj.name, "", 'AUTO', "")
+    parts = core.sample_face.preview_face(core.sample_face.load_sample_face()).parts
+    assert (parts[plan.triangles[plan.binding.anchor_triangles, 0]] == 0).all()       # anchors on the skin
+    # The frame of largest motion: each marker's displacement against the face's at its anchor.
+    snapshot = model_ops.load_stored(obj, "orthoface_weights_snapshot")
+    frame = core.comparison.largest_motion_frame(snapshot["frames"], snapshot["weights"])
+    bpy.context.scene.frame_set(frame)
+    values = np.array([obj.data.shape_keys.key_blocks[n].value for n in model.names])
+    marker_motion = (model.values_to_weights(values[None]) @ model.basis).reshape(-1, 3)      # model space
+    to_world = np.asarray(obj.matrix_world)[:3, :3]
+    marker_world = marker_motion @ to_world.T
+    moved = evaluated_vertices(face) - blend_data.vertex_positions(face.data)
+    face_world = moved @ np.asarray(face.matrix_world)[:3, :3].T
+    anchor_motion = np.einsum("mk,mkj->mj", plan.binding.anchor_barycentric,
+                              face_world[plan.triangles[plan.binding.anchor_triangles]])
+    big = np.linalg.norm(marker_world, axis=1) > 0.5 * np.linalg.norm(marker_world, axis=1).max()
+    cosine = (anchor_motion[big] * marker_world[big]).sum(1) / (
+        np.linalg.norm(anchor_motion[big], axis=1) * np.linalg.norm(marker_world[big], axis=1))
+    ratio = np.linalg.norm(anchor_motion[big], axis=1) / np.linalg.norm(marker_world[big], axis=1)
+    print(f"  frame {frame}: largest marker motion {np.linalg.norm(marker_world, axis=1).max() * 1e3:.1f} mm, "
+          f"direction cosine min {cosine.min():.3f}, size ratio {ratio.min():.2f}-{ratio.max():.2f}")
+    assert cosine.min() > 0.95 and ratio.min() > 0.8 and ratio.max() < 1.2
+    assert np.abs(moved[parts > 0]).max() < 1e-7                                 # eyeballs, mouth cavity
+    far = plan.binding.falloff[:len(parts)] == 0
+    assert far.sum() > 1000 and np.abs(moved[far]).max() < 1e-7                 # the neck, the ears, the scalp
+
+
+def _smooth_mesh(name, vertices, triangles, blend_data):
+    mesh = bpy.data.meshes.new(name)
+    blend_data.set_mesh_geometry(mesh, vertices, triangles)
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cylinder", "mediapipe"])
+def test_a_smooth_mesh_placed_over_a_real_takes_markers_binds(scene, run_op, core, blend_data, model_ops, shape):
+    """The issue's refusal: a smooth mesh placed over the markers, of their size, facing the same way. Automatic
+    keeps the placement (a warning gives the residual when the shape differs); As Placed reports the distances."""
+    from meshes import cylinder_over, mediapipe_over, sphere_over
+
+    assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(animface_path("JawMoCap.c3d")),
+                  stabilize=True).finished
+    coll = next(c for c in bpy.data.collections if c.get("orthoface_take"))
+    assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
+    obj = build_and_project(run_op, coll)
+    model = model_ops.get_model(obj)
+    markers = model.mean.reshape(-1, 3) @ np.asarray(obj.matrix_world)[:3, :3].T + np.asarray(obj.matrix_world)[:3, 3]
+    make = {"sphere": sphere_over, "cylinder": cylinder_over, "mediapipe": mediapipe_over}[shape]
+    mesh = _smooth_mesh(shape, *make(markers), blend_data)
+    out = run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name, mesh=mesh.name, alignment='AUTO')
+    assert out.finished, out
+    assert "as placed" in mesh["orthoface_face_alignment"]
+    warnings = out.messages("WARNING")
+    assert not warnings or all("kept as placed" in m and "mm RMS" in m for m in warnings)
+    out = run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name, mesh=mesh.name, alignment='AS_PLACED')
+    assert out.finished, out
+    text = mesh["orthoface_face_alignment"]
+    assert text.startswith("as placed: scale 1,") and "residual RMS" in text
+    print(f"{shape}: {text}; {out.messages('INFO')[-1]}")
+
+
+def test_bind_after_a_model_shape_key_was_deleted_says_rebuild_it(projected, run_op, model_ops):
+    take, obj = projected
+    model = model_ops.get_model(obj)
+    obj.shape_key_remove(obj.data.shape_keys.key_blocks[model.names[4]])
+    before = scene_state()
+    out = run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name)
+    assert not out.finished and any(model.names[4] in m and "rebuild it" in m for m in out.messages("ERROR")), out
+    assert scene_state() == before and f"{obj.name} Face" not in bpy.data.objects

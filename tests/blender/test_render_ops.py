@@ -94,3 +94,50 @@ def test_render_with_faces_asked_but_none_bound_renders_points_and_warns(project
     out = run_op(bpy.ops.orthoface.render_preview, model=obj.name, display='POINTS', filepath=str(path),
                  resolution_x=192, resolution_y=64)
     assert out.finished and not out.messages("WARNING"), out
+
+
+def test_render_preview_to_a_path_it_cannot_write_refuses_and_changes_nothing(projected, run_op, comparison_ops,
+                                                                              tmp_path):
+    """The default path ('//orthoface_preview.png') in a file never saved, a missing folder, a read-only place:
+    a clear report, no traceback, and no comparison made."""
+    from conftest import scene_state
+
+    take, obj = projected
+    assert not bpy.data.filepath
+    not_a_folder = tmp_path / "a file"
+    not_a_folder.write_text("")
+    cases = {"//orthoface_preview.png": "never saved", str(tmp_path / "missing" / "p.png"): "does not exist",
+             str(not_a_folder / "p.png"): "does not exist", "/proc/orthoface_preview.png": "not writable",
+             str(tmp_path): "is a folder"}
+    for path, reason in cases.items():
+        before = scene_state()
+        out = run_op(bpy.ops.orthoface.render_preview, model=obj.name, filepath=path, resolution_x=96,
+                     resolution_y=32)
+        assert not out.finished and any(reason in m for m in out.messages("ERROR")), (path, out)
+        assert scene_state() == before and comparison_ops.comparison_collection(obj) is None
+
+
+def test_each_face_is_centred_in_its_third_and_fills_it(projected, run_op, comparison_ops, tmp_path):
+    """1920 x 640: each panel's face (titles hidden to measure it) is centred in its third, and fills at least 70%
+    of the image height or of the third's width."""
+    take, obj = projected
+    assert run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name).finished
+    assert run_op(bpy.ops.orthoface.show_comparison, model=obj.name).finished
+    for label in [o for o in comparison_ops.comparison_collection(obj).objects
+                  if o.get("orthoface_comparison_role") == "label"]:
+        label.hide_render = True
+    for size in ((1920, 640), (960, 540)):
+        path = tmp_path / f"framed_{size[0]}.png"
+        assert run_op(bpy.ops.orthoface.render_preview, model=obj.name, filepath=str(path), resolution_x=size[0],
+                      resolution_y=size[1]).finished
+        image = load_png(path)
+        face = image.max(axis=2) > 0.08                                   # the background is black
+        third = size[0] // 3
+        for k in range(3):
+            columns = np.flatnonzero(face[:, k * third:(k + 1) * third].any(axis=0))
+            rows = np.flatnonzero(face[:, k * third:(k + 1) * third].any(axis=1))
+            width_fill, height_fill = (columns[-1] - columns[0] + 1) / third, (rows[-1] - rows[0] + 1) / size[1]
+            off_centre = abs(0.5 * (columns[0] + columns[-1]) - 0.5 * (third - 1)) / third
+            print(f"{size}: panel {k}: height {height_fill:.0%}, width {width_fill:.0%}, off centre {off_centre:.1%}")
+            assert max(width_fill, height_fill) >= 0.70 and off_centre < 0.03
+            assert columns[0] > 0 and columns[-1] < third - 1 and rows[0] > 0 and rows[-1] < size[1] - 1

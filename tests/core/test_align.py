@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
+from meshes import cylinder_over, mediapipe_over, sphere_over
 
 from bench.bench_preview import ICT_PATH, ict_virtual_markers, load_ict
 from core import align, axes, mocap, sample_face, surface, synth
 from core.regions import auto_assign
-from testdata import ANIMFACE_TAKES, SHARED_DATA, animface_path
+from testdata import ANIMFACE_TAKES, animface_path
 
 
 def _rotation(axis, degrees):
@@ -113,41 +114,7 @@ def test_auto_alignment_of_virtual_markers_on_the_ict_face(ict):
 
 # ------------------------------------------------------------------------------------------ placed meshes
 
-def _sphere_over(markers):
-    unit, triangles, _, _ = surface.uv_sphere((0, 0, 0), 1.0, 24, 48)
-    return markers.mean(0) + align.cloud_size(markers) * unit, triangles
-
-
-def _cylinder_over(markers):
-    """An upright cylinder (Z axis) of the markers' size, its front through their mean depth (a head's stand-in)."""
-    size = align.cloud_size(markers)
-    theta, height = np.meshgrid(np.linspace(0, 2 * np.pi, 64, endpoint=False), np.linspace(-1.5, 1.5, 30))
-    vertices = np.stack([size * np.cos(theta), size * np.sin(theta), size * height], -1).reshape(-1, 3)
-    quads = [(i * 64 + j, i * 64 + (j + 1) % 64) for i in range(29) for j in range(64)]
-    triangles = np.array([t for a, b in quads for t in ((a, b, b + 64), (a, b + 64, a + 64))])
-    return vertices + markers.mean(0) + np.array([0.0, size, 0.0]), triangles
-
-
-def _mediapipe_over(markers):
-    """The MediaPipe face (Y up, facing +Z, about cm) turned to face -Y and scaled to the markers' size."""
-    path = SHARED_DATA / "mediapipe_face" / "canonical_face_model.obj"
-    if not path.exists():
-        pytest.skip(f"shared data not found: {path}")
-    vertices, faces = [], []
-    for line in path.read_text().splitlines():
-        if line.startswith("v "):
-            vertices.append([float(v) for v in line.split()[1:4]])
-        elif line.startswith("f "):
-            faces.append([int(v.split("/")[0]) - 1 for v in line.split()[1:4]])
-    vertices = axes.to_blender(np.array(vertices))
-    vertices = (vertices - vertices.mean(0)) * (align.cloud_size(markers) / align.cloud_size(vertices))
-    # Its front over the markers' front: the same depth of the front-most points.
-    shift = markers.mean(0) - vertices.mean(0)
-    shift[1] = markers[:, 1].min() - vertices[:, 1].min()
-    return vertices + shift, np.array(faces)
-
-
-@pytest.mark.parametrize("mesh", [_sphere_over, _cylinder_over, _mediapipe_over])
+@pytest.mark.parametrize("mesh", [sphere_over, cylinder_over, mediapipe_over])
 def test_a_smooth_mesh_placed_over_the_markers_binds_automatically_and_as_placed(mesh):
     """The collapse the issue saw: free-scale ICP shrank the markers to a point on a smooth mesh placed over them.
     The bounded refinement keeps the placement; the acceptance test trusts it (a warning at most)."""
@@ -171,7 +138,7 @@ def test_a_smooth_mesh_placed_over_the_markers_binds_automatically_and_as_placed
 
 def test_a_mesh_far_from_the_markers_is_refused_saying_what_was_measured():
     _, _, markers = animface_markers("JawMoCap.c3d")
-    vertices, triangles = _sphere_over(markers)
+    vertices, triangles = sphere_over(markers)
     vertices = vertices + np.array([0.5, 0.0, 0.0])                         # half a metre to the side
     result = align.align_auto(markers, vertices, triangles)
     with pytest.raises(ValueError) as refusal:
@@ -192,7 +159,7 @@ def test_the_sample_face_aligns_to_every_animface_take(take):
     mm = 1000 / result.transform.scale
     print(f"{take}: {result.summary(mm, ' mm')}")
     assert "marker correspondences" in result.method
-    assert result.rms * mm < 4.0 and result.max * mm < 10.0                 # measured: 2.9-3.2 mm RMS
+    assert result.rms * mm < 3.5 and result.max * mm < 8.0      # measured: 2.5-2.8 mm RMS, max 5.4-6.0 mm
     assert align.turn_degrees(result.transform) < 15                         # the face looks the markers' way
     assert 0.85 < result.transform.scale < 1.15                              # the size of a real face
     auto = align.align_auto(markers, face.vertices, face.triangles)

@@ -60,13 +60,13 @@ def test_default_head_is_a_dense_closed_skin_with_still_parts():
 
 
 def test_demo_markers_rest_on_the_head_skin_and_match_the_take():
-    from core import deform
+    from core import surface
     from core.synth import HEAD_OFFSET, default_head, demo_expressions, demo_rest_pose
 
     head = default_head()
     labels, rest = demo_rest_pose()
     skin = head.triangles[head.parts[head.triangles[:, 0]] == 0]
-    _, _, _, distance = deform.SurfaceIndex(head.vertices, skin).nearest(rest)
+    _, _, _, distance = surface.SurfaceIndex(head.vertices, skin).nearest(rest)
     assert distance.max() < 1e-9
     take = demo_take(seconds=0.2, rate=60.0, seed=0)
     assert labels == take.labels
