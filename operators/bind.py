@@ -37,8 +37,7 @@ from mathutils import Matrix
 from .. import schema
 from ..core import align, sample_face, surface, synth
 from ..core import bind as face_bind
-from . import blend_data
-from . import model as model_ops
+from . import blend_data, model_data
 from .base import (
     ModelError,
     ModelProperty,
@@ -208,8 +207,8 @@ def plan_bind(context, model_name: str, mesh_name: str, alignment: str, mapping_
               default: str = 'SAMPLE_FACE') -> BindPlan:
     """Validate, align and bind; changes nothing. Raises OrthoFaceError."""
     model_obj = find_model_object(context, model_name)
-    model = model_ops.get_model(model_obj)
-    key = model_ops.model_key(model_obj)
+    model = model_data.get_model(model_obj)
+    key = model_data.model_key(model_obj)
     missing = [name for name in model.names if key is None or key.key_blocks.get(name) is None]
     if missing:
         raise ModelError(f"Model '{model_obj.name}' lacks its shape keys {', '.join(missing[:5])}"
@@ -290,7 +289,7 @@ def write_bound_face(context, plan: BindPlan, driving: str):
             block = face.data.shape_keys.key_blocks.get(name)
             if block is not None:
                 face.shape_key_remove(block)
-    model_key = model_ops.model_key(model_obj)
+    model_key = model_data.model_key(model_obj)
     coordinates = plan.vertices[None] + plan.deltas
     if face.data.shape_keys is None:
         blend_data.add_shape_keys(face, model.names, coordinates)
@@ -375,13 +374,13 @@ class ORTHOFACE_OT_bind_face_mesh(OrthoFaceOperator, ModelProperty, bpy.types.Op
     def run(self, context):
         plan = plan_bind(context, self.model, self.mesh, self.alignment, self.mapping_path, self.default_face)
         if self.driving == 'ACTION':
-            key = model_ops.model_key(plan.model_obj)
+            key = model_data.model_key(plan.model_obj)
             if key.animation_data is None or key.animation_data.action is None:
                 raise PreviewError(f"Model '{plan.model_obj.name}' has no shape-key action to share: project a "
                                    f"take first, or drive with drivers")
         if self.driving == 'ACTION' and plan.face is not None and plan.face.data.shape_keys is not None:
             own = plan.face.data.shape_keys.animation_data
-            shared = model_ops.model_key(plan.model_obj).animation_data.action
+            shared = model_data.model_key(plan.model_obj).animation_data.action
             if own is not None and own.action is not None and own.action != shared:
                 raise PreviewError(f"Mesh '{plan.face.name}' has its own shape-key action '{own.action.name}'; "
                                    f"drive it with drivers instead")

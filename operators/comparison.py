@@ -20,9 +20,9 @@ from mathutils import Matrix
 from .. import schema
 from ..core import comparison
 from ..core.edits import changed_values
-from . import blend_data
+from ..core.model import component_region
+from . import blend_data, model_data
 from . import live as live_ops
-from . import model as model_ops
 from .base import (
     ModelError,
     ModelProperty,
@@ -76,19 +76,19 @@ def _read_projected_take(model_obj, model, frames) -> np.ndarray:
 
 def comparison_values(model_obj, fresh: bool = True) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """(frames, {panel: (F, K) shape-key values}) of the three panels. Raises OrthoFaceError."""
-    model = model_ops.get_model(model_obj)
-    snapshot = model_ops.load_stored(model_obj, schema.SNAPSHOT_KEY) if model_ops.has_projection(model_obj) \
+    model = model_data.get_model(model_obj)
+    snapshot = model_data.load_stored(model_obj, schema.SNAPSHOT_KEY) if model_data.has_projection(model_obj) \
         else None
     if snapshot is None:
         raise ModelError(f"Model '{model_obj.name}' has no projected take: run Project Take first")
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
-    key = model_ops.model_key(model_obj)
+    key = model_data.model_key(model_obj)
     current_values = blend_data.read_shape_key_values(key, model.names, frames)
     current = model.values_to_weights(current_values)
     original = _projected_take_weights(model_obj, model, frames, fresh)
     # Edits not propagated yet, and those the animator made before each propagation (kept by operators/live.py).
     edited = changed_values(model.weights_to_values(snapshot["weights"]), current_values)
-    stored = model_ops.load_stored(model_obj, schema.ANIMATOR_EDITS_KEY) if \
+    stored = model_data.load_stored(model_obj, schema.ANIMATOR_EDITS_KEY) if \
         schema.ANIMATOR_EDITS_KEY in model_obj else None
     edited = comparison.merge_edit_mask(frames, edited, None if stored is None else stored["frames"],
                                         None if stored is None else stored["edited"], valid)
@@ -136,7 +136,7 @@ def respace_panels(coll, step: float) -> None:
 def _write_panel_values(key, model, frames, values, panel, model_obj) -> None:
     blend_data.clear_shape_key_animation(key, model.names)
     blend_data.write_shape_key_values(key, model.names, frames, values,
-                                      [model_ops.component_region(n) for n in model.names],
+                                      [component_region(n) for n in model.names],
                                       action_name=f"{model_obj.name} Comparison {panel}")
 
 
@@ -164,7 +164,7 @@ def remove_comparison(model_obj) -> None:
 
 def build_comparison(context, model_obj, display: str):
     """(Re)make the comparison collection of ``model_obj``. Validates first; raises OrthoFaceError."""
-    model = model_ops.get_model(model_obj)
+    model = model_data.get_model(model_obj)
     faces = bound_faces(model_obj)
     if display == 'FACE' and not faces:
         raise PreviewError(f"No face mesh is bound to '{model_obj.name}': run Bind Face Mesh first, or show points")
@@ -176,7 +176,7 @@ def build_comparison(context, model_obj, display: str):
     context.scene.collection.children.link(coll)
     lo, hi = _source_extent(face, model_obj)
     step = comparison.panel_frame(lo, hi, VIEWPORT_ASPECT)[0]
-    model_key = model_ops.model_key(model_obj)
+    model_key = model_data.model_key(model_obj)
     width = float(hi[0] - lo[0])
     sphere = bpy.data.meshes.new(f"{model_obj.name} Comparison Point")
     _write_icosphere(sphere, 0.012 * width)
@@ -258,7 +258,7 @@ def refresh_comparison(model_obj) -> bool:
     coll = comparison_collection(model_obj)
     if coll is None:
         return False
-    model = model_ops.get_model(model_obj)
+    model = model_data.get_model(model_obj)
     frames, values = comparison_values(model_obj, fresh=False)
     for obj in _panel_objects(coll, ("face", "points")):
         panel = obj.get(schema.COMPARISON_PANEL_KEY)
