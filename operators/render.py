@@ -9,6 +9,7 @@ afterwards.
 from __future__ import annotations
 
 import os
+import tempfile
 
 import bpy
 import numpy as np
@@ -151,16 +152,19 @@ def output_path(filepath: str, frame_start: int, frame_end: int) -> tuple[str, b
         raise PreviewError(f"The path '{filepath}' is relative to the .blend file, which was never saved: save the "
                            f"file first, or give an absolute path")
     path = bpy.path.abspath(filepath)
+    if os.path.isdir(path):
+        raise PreviewError(f"'{path}' is a folder: give a file name")
     video = path.lower().endswith(VIDEO_EXTENSIONS)
     if frame_start == frame_end and not video and not path.lower().endswith(".png"):
         path += ".png"
     folder = os.path.dirname(path) or "."
     if not os.path.isdir(folder):
         raise PreviewError(f"The folder '{folder}' does not exist")
-    if not os.access(folder, os.W_OK):
-        raise PreviewError(f"The folder '{folder}' is not writable")
-    if os.path.isdir(path):
-        raise PreviewError(f"'{path}' is a folder: give a file name")
+    try:                                  # a probe, not os.access: root passes that for read-only places too
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        raise PreviewError(f"The folder '{folder}' is not writable ({error.strerror or error})") from None
     return path, video
 
 
