@@ -267,19 +267,23 @@ def align_auto(markers, vertices, triangles, iterations: int = 60, surface: Surf
     # size too: the bounded scale refinement cannot grow or shrink the markers that far.
     ratio = cloud_size(near) / size if size > 0 else 1.0
     scales = (1.0, ratio) if not 1 / AUTO_UNIT_RATIO < ratio < AUTO_UNIT_RATIO else (1.0,)
-    best = None
+    starts = []
     for scale in scales:
+        if scale != 1.0:               # other units but turned as placed: an OBJ in cm beside markers in m
+            starts.append(Similarity(scale, np.eye(3), near.mean(axis=0) - scale * centre))
         for signs in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
             rotation = mesh_axes.T @ np.diag(signs) @ marker_axes
             if np.linalg.det(rotation) < 0:
                 rotation = mesh_axes.T @ np.diag(signs) @ np.diag([1, 1, -1]) @ marker_axes
-            start = Similarity(scale, rotation, near.mean(axis=0) - scale * rotation @ centre)
-            candidate = refine(markers, surface, start, iterations)
-            if best is None or candidate.rms / candidate.transform.scale < best.rms / best.transform.scale - 1e-12:
-                best = candidate
+            starts.append(Similarity(scale, rotation, near.mean(axis=0) - scale * rotation @ centre))
+    best = None
+    for start in starts:
+        candidate = refine(markers, surface, start, iterations)
+        if best is None or candidate.rms / candidate.transform.scale < best.rms / best.transform.scale - 1e-12:
+            best = candidate
     if fits(best, markers) or not placed_over(result, markers):
         best = align_icp(markers, None, None, initial=best.transform, iterations=iterations, surface=surface)
-        best.method, best.placed = "auto (PCA axes: rigid + scale ICP)", placed
+        best.method, best.placed = "auto (scaled and PCA-turned starts: rigid + scale ICP)", placed
         return best
     return result
 

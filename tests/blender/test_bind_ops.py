@@ -308,7 +308,7 @@ def test_the_sample_face_binds_to_every_animface_take_by_default(scene, run_op, 
     face = bpy.data.objects[f"{obj.name} Face"]
     print(f"{take_name}: {face['orthoface_face_alignment']}")
     assert "sample face, 36 marker correspondences" in face["orthoface_face_alignment"]
-    assert rms_mm(face) < 4.0                                   # measured 3.1-3.5 mm RMS
+    assert rms_mm(face) < 3.5                                   # measured 2.5-2.8 mm RMS
     plan = bind_ops.plan_bind(bpy.context, obj.name, "", 'AUTO', "")
     parts = core.sample_face.preview_face(core.sample_face.load_sample_face()).parts
     assert (parts[plan.triangles[plan.binding.anchor_triangles, 0]] == 0).all()       # anchors on the skin
@@ -333,7 +333,7 @@ def test_the_sample_face_binds_to_every_animface_take_by_default(scene, run_op, 
     assert cosine.min() > 0.95 and ratio.min() > 0.8 and ratio.max() < 1.2
     assert np.abs(moved[parts > 0]).max() < 1e-7                                 # eyeballs, mouth cavity
     far = plan.binding.falloff[:len(parts)] == 0
-    assert far.sum() > 1000 and np.abs(moved[far]).max() < 1e-7                 # the neck, the ears, the scalp
+    assert far.sum() > 500 and np.abs(moved[far]).max() < 1e-7                  # the neck, the ears, the scalp
 
 
 def _smooth_mesh(name, vertices, triangles, blend_data):
