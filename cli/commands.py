@@ -308,7 +308,8 @@ def cmd_run(args, results: list) -> None:
         out.mkdir(parents=True, exist_ok=True)
         with Step(step + 1, total, f"render {core_report.PREVIEW_IMAGE}"):
             frame = render_largest_motion(out / core_report.PREVIEW_IMAGE, model)
-        results.append(f"wrote {out / core_report.PREVIEW_IMAGE} (frame {frame}, the largest motion)")
+        progress(f"{core_report.PREVIEW_IMAGE}: frame {frame}, where the markers move furthest from the mean")
+        results.append(f"wrote {out / core_report.PREVIEW_IMAGE}")
         step += 2
     with Step(step, total, "save"):
         blend = save(out / f"{take_file.stem}.blend")

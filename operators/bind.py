@@ -258,6 +258,8 @@ def colour_looks(mesh, looks, look_names) -> None:
     for name in look_names:
         material = bpy.data.materials.get(f"OrthoFace {name}") or bpy.data.materials.new(f"OrthoFace {name}")
         material.diffuse_color = LOOK_COLOURS[name]
+        if name == "mouth":                         # matte: a highlight would make the dark cavity read as a ball
+            material.roughness, material.specular_intensity = 1.0, 0.0
         mesh.materials.append(material)
     mesh.polygons.foreach_set("material_index", np.asarray(looks, dtype=np.int32))
     mesh.polygons.foreach_set("use_smooth", np.ones(len(mesh.polygons), dtype=bool))

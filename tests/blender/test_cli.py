@@ -64,7 +64,7 @@ def demo_files(tmp_path_factory, addon):
     core.mocap.write(take, c3d)
     out, dense = folder / "run", folder / "dense"
     assert addon_module("cli.commands").main(["run", str(c3d), "--out", str(out)]) == 0
-    assert addon_module("cli.commands").main(["run", str(c3d), "--out", str(dense), "--no-curves"]) == 0
+    assert addon_module("cli.commands").main(["run", str(c3d), "--out", str(dense), "--no-curves", "--no-face"]) == 0
     return {"take": take, "c3d": c3d, "blend": out / "demo.blend", "out": out, "folder": folder,
             "dense": dense / "demo.blend"}
 
@@ -114,6 +114,21 @@ def test_unregister_removes_the_command(cli, capfd):
 
 # --------------------------------------------------------------------------------------------- farm job
 
+def figures_frame(stderr: str) -> str:
+    """The frame `run` rendered preview.png at (its progress line on stderr)."""
+    return next(line for line in stderr.splitlines() if "preview.png: frame " in line).split("frame ")[1].split(",")[0]
+
+
+def _pixels(path):
+    image = bpy.data.images.load(str(path))
+    try:
+        pixels = np.empty(image.size[0] * image.size[1] * 4, np.float32)
+        image.pixels.foreach_get(pixels)
+        return pixels.reshape(image.size[1], image.size[0], 4)[:, :, :3]
+    finally:
+        bpy.data.images.remove(image)
+
+
 def test_run_on_an_animface_take_writes_the_blend_and_the_report(tmp_path, addon):
     take = animface_path("JawMoCap.c3d")
     out = tmp_path / "job"
@@ -124,7 +139,7 @@ def test_run_on_an_animface_take_writes_the_blend_and_the_report(tmp_path, addon
     written = [line.removeprefix("wrote ") for line in result.stdout.splitlines()]
     assert all(line.startswith("wrote ") for line in result.stdout.splitlines())  # stdout: results only
     expected = {"JawMoCap.blend", "report.md", "report.json", "variance.png", "held_out.png", "propagation.png",
-                "naturalness.png"}
+                "naturalness.png", "preview.png"}
     assert {os.path.basename(path) for path in written} == expected
     for name in expected:
         assert (out / name).stat().st_size > 0
@@ -140,6 +155,16 @@ def test_run_on_an_animface_take_writes_the_blend_and_the_report(tmp_path, addon
     assert len(figures["naturalness"]["distance"]) == 1590
     markdown = (out / "report.md").read_text()
     assert "![naturalness](naturalness.png)" in markdown
+    assert "(preview.png)" in markdown.split("## Variance kept")[0]                # the report links the preview
+    # preview.png shows faces, not points: it covers far more of the image than the markers alone do.
+    points = tmp_path / "points.png"
+    result = python_cli("render", "--blend", out / "JawMoCap.blend", "--out", points, "--display", "POINTS",
+                        "--frame", figures_frame(result.stderr))
+    assert result.returncode == 0, result.stderr
+    covered = {name: (_pixels(path).max(axis=2) > 0.08).mean() for name, path in (("faces", out / "preview.png"),
+                                                                                   ("points", points))}
+    print(f"covered pixel fraction: faces {covered['faces']:.3f}, points only {covered['points']:.3f}")
+    assert covered["faces"] > 0.15 and covered["faces"] > 5 * covered["points"]
 
     # The saved .blend holds the take, the model and its curves.
     bpy.ops.wm.open_mainfile(filepath=str(out / "JawMoCap.blend"))
@@ -393,6 +418,32 @@ def test_render_writes_the_comparison(run_cli, tmp_path, demo_files, cli):
     code, _, err = run_cli("render", "--blend", demo_files["blend"], "--out", tmp_path / "x.png", "--frames", "9", "2")
     assert code == 1
     assert_one_line_error(err, "render", "before the first")
+
+
+def test_bind_then_render_shows_the_face(run_cli, tmp_path, demo_files):
+    """`bind` with the sample face by default, or a mesh of the file with an alignment; `render` draws faces."""
+    bound = tmp_path / "bound.blend"
+    code, out, err = run_cli("bind", "--blend", demo_files["dense"], "--save", bound)
+    assert code == 0, err
+    assert out.strip() == f"wrote {bound}"
+    bpy.ops.wm.open_mainfile(filepath=str(bound))
+    face = bpy.data.objects["demo Model Face"]
+    assert "sample face" in face["orthoface_face_alignment"] and len(face.data.shape_keys.key_blocks) == 31
+    png = tmp_path / "face.png"
+    code, _, err = run_cli("render", "--blend", bound, "--out", png, "--frame", "60", "--size", "480", "160")
+    assert code == 0, err
+    faces = (_pixels(png).max(axis=2) > 0.08).mean()
+    code, _, err = run_cli("render", "--blend", bound, "--out", tmp_path / "dots.png", "--frame", "60", "--size",
+                           "480", "160", "--display", "POINTS")
+    assert code == 0, err
+    assert faces > 5 * (_pixels(tmp_path / "dots.png").max(axis=2) > 0.08).mean()
+    code, _, err = run_cli("bind", "--blend", bound, "--mesh", "demo Model Face", "--alignment", "AS_PLACED",
+                           "--save", tmp_path / "again.blend")
+    assert code == 0, err                                    # a bound face is rebound in place
+    code, _, err = run_cli("bind", "--blend", bound, "--mesh", "Nothing", "--save", tmp_path / "x.blend")
+    assert code == 1 and not (tmp_path / "x.blend").exists()
+    assert_one_line_error(err, "bind", "No object named 'Nothing'")
+    bpy.ops.wm.read_homefile(use_empty=True)
 
 
 def test_fit_curves_step_and_its_key_reduction_in_the_report(run_cli, tmp_path, demo_files, cli):
