@@ -296,7 +296,9 @@ class _Job:
                                   f"{travel['elsewhere']:.2f} mm (the curve fit, and the refit of propagated spans)")
 
     def bind_face(self) -> None:
-        bound = _operator(self.bpy.ops.orthoface.bind_face_mesh, "bind face mesh", model=self.obj.name)
+        # The demo head was made for the demo face: its jaw edit opens the mouth there (the sample face pouts).
+        bound = _operator(self.bpy.ops.orthoface.bind_face_mesh, "bind face mesh", model=self.obj.name,
+                          default_face='DEMO_HEAD')
         self.result.figures["binding"] = _last(bound, "bound")
         self.step("bind face", self.result.figures["binding"])
 

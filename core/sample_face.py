@@ -190,7 +190,8 @@ RIGHT_LABELS = {"ForeHead_L": "ForeHead_R", "Mouth_UpL1": "Mouth_UpR1", "Mouth_L
                 "NoseHead_L": "NoseHead_R", "Lcheek_Up": "Rcheek_up"}
 LANDMARK_REACH = 0.0025
 PART_NAMES = ("skin", "left_eyeball", "right_eyeball", "mouth_cavity")
-LOOK_NAMES = ("skin", "lip", "eye", "iris", "mouth")
+LOOK_NAMES = ("skin", "lip", "eye", "iris", "mouth", "brow")
+BROW_HALF_WIDTH = 0.0035                 # the brows drawn along the brow markers' arc, so brow edits read
 EYEBALL_RADIUS = 0.0125
 
 
@@ -285,6 +286,14 @@ def preview_face(face: SampleFace) -> PreviewFace:
         looks[eye] = 2
         looks[eye & (facing > 0.88)] = 3
     looks[part == 3] = 4
+    # The brows: a band along the arc through the AnimFace brow places (inside, middle, outside), each side.
+    arc = np.array([ANIMFACE_LEFT_PLACES[f"Leyebrow_{p}"] for p in ("Inside", "M", "Outside")])
+    for side in (1.0, -1.0):
+        x = side * centroid[:, 0]
+        along = (x > arc[0, 0] - 0.004) & (x < arc[2, 0] + 0.004)
+        height = np.interp(x, arc[:, 0], arc[:, 1])
+        front = centroid[:, 1] < np.interp(x, [0.0, 0.06], [-0.09, -0.06])
+        looks[(part == 0) & along & front & (np.abs(centroid[:, 2] - height) < BROW_HALF_WIDTH)] = 5
     return PreviewFace(vertices=vertices, triangles=triangles, parts=parts, looks=looks,
                        skin=np.flatnonzero(part == 0))
 

@@ -64,6 +64,10 @@ class PreviewError(OrthoFaceError):
     """A reason to cancel a preview operator."""
 
 
+# Called as ``listener(context, model_obj)`` after every bind (operators/comparison.py remakes its copies).
+BIND_LISTENERS: list = []
+
+
 # ----------------------------------------------------------------------------------------------------------
 # Reading the mesh and the markers
 
@@ -387,6 +391,8 @@ class ORTHOFACE_OT_bind_face_mesh(OrthoFaceOperator, ModelProperty, bpy.types.Op
                 raise PreviewError(f"Mesh '{plan.face.name}' has its own shape-key action '{own.action.name}'; "
                                    f"drive it with drivers instead")
         face = write_bound_face(context, plan, self.driving)
+        for listener in BIND_LISTENERS:
+            listener(context, plan.model_obj)
         distance = plan.binding.projection_distance * plan.unit_mm
         self.report({'INFO'}, f"Bound '{face.name}' to '{plan.model_obj.name}': {len(plan.model.names)} shape keys "
                               f"over {len(plan.vertices):,} vertices; aligned by {face[schema.FACE_ALIGNMENT_KEY]}; "

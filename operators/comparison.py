@@ -33,7 +33,7 @@ from .base import (
     object_mode_poll,
     projected_model_poll,
 )
-from .bind import PreviewError, apply_matrix, bound_faces
+from .bind import BIND_LISTENERS, PreviewError, apply_matrix, bound_faces
 
 # The viewport layout's aspect (the default render, 1920 x 640): a render re-spaces the panels for its own.
 VIEWPORT_ASPECT = 3.0
@@ -328,17 +328,28 @@ def follow_propagation(model_obj) -> None:
         print(f"OrthoFace: comparison of '{model_obj.name}' not refreshed: {error}")
 
 
+def follow_bind(context, model_obj) -> None:
+    """``operators.bind`` calls this after a bind: a comparison made from the previous face is made again from the
+    new one, showing what it showed. Raises OrthoFaceError (the bind reports it)."""
+    coll = comparison_collection(model_obj)
+    if coll is not None:
+        build_comparison(context, model_obj, coll.get(schema.COMPARISON_ROLE_KEY, 'FACE'))
+
+
 classes = (ORTHOFACE_OT_show_comparison, ORTHOFACE_OT_hide_comparison)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+_LISTENERS = ((live_ops.PROPAGATION_LISTENERS, follow_propagation), (BIND_LISTENERS, follow_bind))
 
 
 def register():
     _register_classes()
-    if follow_propagation not in live_ops.PROPAGATION_LISTENERS:
-        live_ops.PROPAGATION_LISTENERS.append(follow_propagation)
+    for listeners, listener in _LISTENERS:
+        if listener not in listeners:
+            listeners.append(listener)
 
 
 def unregister():
-    while follow_propagation in live_ops.PROPAGATION_LISTENERS:
-        live_ops.PROPAGATION_LISTENERS.remove(follow_propagation)
+    for listeners, listener in _LISTENERS:
+        while listener in listeners:
+            listeners.remove(listener)
     _unregister_classes()

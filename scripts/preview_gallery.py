@@ -3,7 +3,8 @@ widest opening and the brows' highest raise, before and after the issue's edit (
 blendshape over frames 300-420, forehead and eyes locked, propagated).
 
 Run from the repository root: ``.venv/bin/python scripts/preview_gallery.py [OUT]`` (default ``build/gallery``);
-it prints each image's path and what it measured. Needs ../shared/data.
+it prints each image's path and what it measured. ``... OUT TAKE FACE`` renders one take (JawMoCap, CheeksMoCap,
+EyebrowsMoCap) on one face (SAMPLE_FACE, DEMO_HEAD). Needs ../shared/data.
 """
 
 from __future__ import annotations
@@ -51,12 +52,12 @@ def jaw_edit(obj, model, first=300, last=420, sigmas=2.0):
     blend_data.write_keys(fcurve, frames, values + bump)
 
 
-def main(out: Path) -> None:
+def main(out: Path, takes=("JawMoCap", "CheeksMoCap", "EyebrowsMoCap"), faces=("SAMPLE_FACE", "DEMO_HEAD")) -> None:
     headless.enable_addon()
     model_ops = headless.addon_module("operators.model")
     out.mkdir(parents=True, exist_ok=True)
-    for take in ("JawMoCap", "CheeksMoCap", "EyebrowsMoCap"):
-        for face in ("SAMPLE_FACE", "DEMO_HEAD"):
+    for take in takes:
+        for face in faces:
             bpy.ops.wm.read_homefile(use_empty=True)
             _op(bpy.ops.import_anim.facial_mocap, filepath=str(SHARED_DATA / "animface" / f"{take}.c3d"),
                 stabilize=True)
@@ -85,4 +86,8 @@ def main(out: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "build" / "gallery")
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "build" / "gallery"
+    if len(sys.argv) > 3:
+        main(out, (sys.argv[2],), (sys.argv[3],))
+    else:
+        main(out)

@@ -56,3 +56,15 @@ def test_preview_panel_draws_in_each_state(scene, run_op, core, tmp_path):
     bpy.context.view_layer.objects.active = user
     log = draw("VIEW3D_PT_orthoface_preview")
     assert ("operator_menu_enum", "orthoface.bind_face_mesh", "alignment") in log
+
+
+def test_a_new_bind_remakes_the_comparison_from_the_new_face(projected, run_op, comparison_ops, core):
+    take, obj = projected
+    assert run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name).finished
+    assert run_op(bpy.ops.orthoface.show_comparison, model=obj.name).finished
+    head = core.synth.head_template()
+    assert run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name, default_face='DEMO_HEAD').finished
+    coll = comparison_ops.comparison_collection(obj)
+    copies = [o for o in coll.objects if o.get("orthoface_comparison_role") == "face"]
+    assert len(copies) == 3 and all(len(o.data.vertices) == len(head.vertices) for o in copies)
+    assert coll["orthoface_comparison_role"] == 'FACE'
