@@ -171,7 +171,7 @@ def blender_rows() -> list:
 
     enable_addon()
     bpy.ops.wm.read_homefile(use_empty=True)
-    preview_ops, model_ops = addon_module("operators.preview"), addon_module("operators.model")
+    blend_data, model_data = addon_module("operators.blend_data"), addon_module("operators.model_data")
     folder = Path(tempfile.mkdtemp(prefix="orthoface_bench_preview_"))
     take = core.synth.demo_take(seconds=10.0, rate=60.0)
     core.mocap.write(take, str(folder / "demo.c3d"))
@@ -185,15 +185,15 @@ def blender_rows() -> list:
     alone = _playback_per_frame(bpy, scene)
     bpy.ops.orthoface.bind_face_mesh(model=model_obj.name)
     face = bpy.data.objects[f"{model_obj.name} Face"]
-    names = model_ops.get_model(model_obj).names
+    names = model_data.get_model(model_obj).names
     drivers = _playback_per_frame(bpy, scene)
-    preview_ops.drive_shape_keys(face.data.shape_keys, model_ops.model_key(model_obj), names, 'ACTION')
+    blend_data.drive_shape_keys(face.data.shape_keys, model_data.model_key(model_obj), names, 'ACTION')
     shared = _playback_per_frame(bpy, scene)
-    preview_ops.drive_shape_keys(face.data.shape_keys, model_ops.model_key(model_obj), names, 'DRIVERS')
+    blend_data.drive_shape_keys(face.data.shape_keys, model_data.model_key(model_obj), names, 'DRIVERS')
     vertices = len(face.data.vertices)
     rows = [
-        Row(f"playback per frame, {vertices:,}-vertex face driven by drivers", drivers, alone,
-            note=f"baseline: the model alone; {len(names)} drivers, one variable each"),
+        Row(f"playback per frame, the sample face ({vertices:,} vertices) driven by drivers", drivers, alone,
+            note=f"baseline: the points-only scene (take and model); {len(names)} drivers, one variable each"),
         Row("playback per frame, face sharing the model's action", shared, alone,
             note=f"drivers / shared action = {drivers / shared:.2f}"),
     ]
@@ -205,7 +205,29 @@ def blender_rows() -> list:
     one = best_time(lambda: _render_face_alone(bpy, scene, face, folder / "one.png"), repeat=3)
     rows.append(Row("three-panel Workbench preview at 1920x640 (one frame)", three, one,
                     note="baseline: the bound face alone at 640x640, same engine"))
+    rows.extend(_animface_bind_rows(bpy))
     return rows
+
+
+def _animface_bind_rows(bpy) -> list:
+    """Bind Face Mesh with no mesh on the AnimFace JawMoCap model: the sample face (its placement by the AnimFace
+    labels, the binding and the shape keys written) against the demo head (placed by region centroids)."""
+    path = SHARED_DATA / "animface" / "JawMoCap.c3d"
+    if not path.exists():
+        return []
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_anim.facial_mocap(filepath=str(path), stabilize=True)
+    coll = next(c for c in bpy.data.collections if c.get("orthoface_take"))
+    bpy.ops.orthoface.auto_regions(take=coll.name)
+    bpy.ops.orthoface.build_model(take=coll.name)
+    model_obj = bpy.data.objects[f"{coll.name} Model"]
+    bpy.ops.orthoface.project_take(take=coll.name, model=model_obj.name)
+    times = {face: best_time(lambda f=face: bpy.ops.orthoface.bind_face_mesh(model=model_obj.name, default_face=f),
+                             repeat=3) for face in ("SAMPLE_FACE", "DEMO_HEAD")}
+    bpy.ops.orthoface.bind_face_mesh(model=model_obj.name)
+    face = bpy.data.objects[f"{model_obj.name} Face"]
+    return [Row("Bind Face Mesh: the sample face on JawMoCap (36 markers)", times["SAMPLE_FACE"], times["DEMO_HEAD"],
+                note=f"baseline: the demo head; {face['orthoface_face_alignment']}")]
 
 
 def _render_face_alone(bpy, scene, face, path):

@@ -332,6 +332,16 @@ def test_the_sample_face_binds_to_every_animface_take_by_default(scene, run_op, 
           f"direction cosine min {cosine.min():.3f}, size ratio {ratio.min():.2f}-{ratio.max():.2f}")
     assert cosine.min() > 0.95 and ratio.min() > 0.8 and ratio.max() < 1.2
     assert np.abs(moved[parts > 0]).max() < 1e-7                                 # eyeballs, mouth cavity
+    # The lips part cleanly: across the mouth, the upper lip's inner edge stays above the lower lip's.
+    sample = core.sample_face.load_sample_face()
+    mouth = sorted(core.sample_face.boundary_loops(sample.triangles), key=len)[2]
+    rest = sample.vertices[mouth]
+    now = rest + moved[mouth]
+    upper = rest[:, 2] > rest[:, 2].mean()
+    for x in np.linspace(-0.015, 0.015, 7):
+        near = np.abs(rest[:, 0] - x) < 0.004
+        gap = now[near & upper, 2].min() - now[near & ~upper, 2].max()
+        assert gap > -0.0005, (x, gap)                                            # no crossing (0.5 mm slack)
     far = plan.binding.falloff[:len(parts)] == 0
     assert far.sum() > 500 and np.abs(moved[far]).max() < 1e-7                  # the neck, the ears, the scalp
 
