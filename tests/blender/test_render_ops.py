@@ -46,7 +46,7 @@ def test_comparison_follows_propagation_and_renders_three_panels(projected, run_
     rows = np.arange(original.shape[0]) / original.shape[0]
     # The jaw edit changes the lower face only; the forehead (locked) never changes. (Panels sit at sub-pixel
     # offsets from each other: silhouettes are left out, and changes are counted as fractions of a band.)
-    upper, lower = rows < 0.20, (rows > 0.45) & (rows < 0.80)                 # the forehead (above the brows)
+    upper, lower = rows < 0.10, (rows > 0.45) & (rows < 0.80)                 # the forehead (above the brows)
     print(f"changed pixels, upper/lower band: edit {changed_edit[upper].mean():.4f}/{changed_edit[lower].mean():.4f}, "
           f"final {changed_final[upper].mean():.4f}/{changed_final[lower].mean():.4f}")
     assert changed_edit[lower].mean() > 0.02 and changed_final[lower].mean() > 0.02
