@@ -179,3 +179,12 @@ def test_templates_fall_back_to_regions_then_to_centring():
     assert "region centroids" in by_regions.method and by_regions.rms / by_regions.transform.scale < 0.005
     centred = align.place_on_template(markers, renamed, {}, tpl)
     assert "centred" in centred.method and align.turn_degrees(centred.transform) < 20
+
+
+def test_capture_mm_relates_mesh_units_to_the_captures_millimetres():
+    # A mesh in cm (an OBJ as imported) beside markers in m: the fit scales the markers by 100.
+    assert align.capture_mm(mesh_scale=1.0, markers_scale=1.0, alignment_scale=100.0) == pytest.approx(10.0)
+    # The same mesh object scaled by 0.01 in Blender: one mesh unit is then 0.01 m of world, the fit's scale 1.
+    assert align.capture_mm(mesh_scale=0.01, markers_scale=1.0, alignment_scale=1.0) == pytest.approx(10.0)
+    # Markers imported at scale 2 (a model object scaled by 2): the capture's mm are half the world's.
+    assert align.capture_mm(mesh_scale=1.0, markers_scale=2.0, alignment_scale=1.0) == pytest.approx(500.0)

@@ -143,3 +143,18 @@ def test_shipped_face_is_cached_and_read_only(face):
     assert load_sample_face() is face
     with pytest.raises(ValueError):
         face.vertices[0, 0] = 1.0
+
+
+def test_the_extension_build_ships_the_data():
+    """Blender's extension build keeps every file its manifest does not exclude: nothing may exclude data/."""
+    import fnmatch
+    import tomllib
+
+    manifest = tomllib.loads((sample_face.ROOT / "blender_manifest.toml").read_text())
+    patterns = manifest["build"]["paths_exclude_pattern"]
+    for shipped in (sample_face.DATA_FILE, sample_face.LICENSE_FILE):
+        path = "/" + shipped.as_posix()
+        for pattern in patterns:
+            anchored = pattern if pattern.startswith("/") else "*/" + pattern
+            assert not fnmatch.fnmatch(path, anchored.rstrip("/") + "*"), (pattern, path)
+    assert "/scripts/build_sample_face.py" in patterns                  # needs ../shared, not for users
