@@ -110,7 +110,7 @@ def main():
                          f"frames ({', '.join(f'{t:.2f}' for t in times)} s): T ∝ n^{growth:.2f}, extrapolated to "
                          f"{frames.size:,} frames (an estimate, not a measurement)"))
 
-    live = sys.modules[f"{addon}.operators.live"]
+    propagation = sys.modules[f"{addon}.operators.propagation"]
     for n_frames in (frames.size, 7_200):
         if n_frames != frames.size:
             short = take_data.ImportPlan(name="short",
@@ -132,7 +132,7 @@ def main():
             key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
             key_values[100:220] += 0.5
             blend_data.write_keys(fcurve, key_frames, key_values)
-            live.propagate_model_edits(target)
+            propagation.propagate_model_edits(target)
 
         t_live = best_time(edit_and_propagate, repeat=3)
         rows.append(Row(f"propagate_edits: jaw.1 edited on 120 frames, {n_frames:,}-frame take", t_live,

@@ -42,7 +42,7 @@ JAW_OPEN_MM = 8.0                  # peak drop of the jaw's markers (mean, downw
 # this share of the right's lift on every frame where the raise is past half its peak.
 FIGURE_6_SHARE = 0.6
 CURVE_TOLERANCE_MM = 0.5
-KEY_GRID = 3                       # frames between a fitted curve's possible keys (operators/curves.py)
+KEY_GRID = 3                       # frames between a fitted curve's possible keys (operators/control_curves.py)
 RENDER_SIZE = (1200, 400)          # three panels side by side; Workbench
 
 

@@ -37,15 +37,15 @@ def stored_array_entry(id_data, key: str, name: str):
 
 
 def update_stored_rows(id_data, key: str, name: str, rows: np.ndarray, values: np.ndarray) -> bool:
-    """Overwrite rows ``rows`` of the (F, K) float array ``name`` stored under ``id_data[key]``, in place (slice
-    assignments on the ID-property array: O(rows), not O(F)). Returns False (nothing written) when the stored
-    entry is missing or not a float array of that width."""
+    """Overwrite rows ``rows`` of the (F, K) float or bool array ``name`` stored under ``id_data[key]``, in place
+    (slice assignments on the ID-property array: O(rows), not O(F)). Returns False (nothing written) when the
+    stored entry is missing or not such an array of that width."""
     group = id_data.get(key)
     if group is None or name not in group:
         return False
     entry = group[name]
     width = codec.row_width(entry)
-    values = np.asarray(values, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64 if str(entry.get("kind", "")) == "f" else np.int32)
     if width is None or values.ndim != 2 or values.shape[1] != width:
         return False
     data = entry["data"]

@@ -1,9 +1,10 @@
-"""Propagating the animator's edits: the button, live propagation (handler functions, headless), and backups."""
+"""Live propagation (operators/live.py) in real headless Blender: the handler functions, the modal called with
+synthetic events, undo, refusals, and backups."""
 
 import bpy
 import numpy as np
 import pytest
-from conftest import import_and_project, scene_state
+from conftest import import_and_project
 
 from cli.headless import addon_module
 
@@ -57,50 +58,6 @@ def _update():
 def _sigma_propagate(model, before_values, after_values, **kwargs):
     sigma = model.standard_deviations
     return model.propagate(before_values * sigma, after_values * sigma, **kwargs) / sigma
-
-
-# ----------------------------------------------------------------------------------------------------------
-# The button
-
-def test_button_propagates_like_core_and_keeps_edits_and_locks(projected, run_op, blend_data):
-    model_ops = addon_module("operators.model")
-    obj = projected
-    model = model_ops.get_model(obj)
-    obj.orthoface.lock_forehead = True
-    before = _curves(obj, blend_data, model.names)
-    _edit(obj, blend_data, model, "jaw", FRAMES[20:50], 1.5)
-    edited = _curves(obj, blend_data, model.names)
-
-    out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
-    assert out.finished, out
-    assert "Propagated edits of jaw over 30 frame(s)" in out.messages("INFO")[-1]
-    after = _curves(obj, blend_data, model.names)
-    expected = _sigma_propagate(model, before, edited, locked=["forehead"], method=obj.orthoface.method)
-    np.testing.assert_allclose(after, expected, atol=1e-6)
-    jaw, forehead = model.region_components["jaw"], model.region_components["forehead"]
-    np.testing.assert_array_equal(after[:, jaw], edited[:, jaw])                 # edit kept exactly
-    np.testing.assert_array_equal(after[:, forehead], before[:, forehead])       # lock held
-    assert np.abs(after[20:50, model.region_components["lower_lip"]]
-                  - before[20:50, model.region_components["lower_lip"]]).max() > 1e-3
-    np.testing.assert_array_equal(after[:20], before[:20])                     # unedited frames untouched
-
-    again = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
-    assert again.finished and "No edits" in again.messages("INFO")[-1]
-    np.testing.assert_array_equal(_curves(obj, blend_data, model.names), after)
-
-
-def test_button_refuses_an_edit_of_a_locked_region_and_changes_nothing(projected, run_op, blend_data):
-    obj = projected
-    model = addon_module("operators.model").get_model(obj)
-    obj.orthoface.lock_jaw = True
-    _edit(obj, blend_data, model, "jaw", FRAMES[10:20], 1.0)
-    values = _curves(obj, blend_data, model.names)
-    state = scene_state()
-    out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
-    assert not out.finished
-    assert "region 'jaw' is both edited and locked" in out.messages("ERROR")[0]
-    np.testing.assert_array_equal(_curves(obj, blend_data, model.names), values)
-    assert scene_state() == state
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -644,3 +601,138 @@ def test_panels_show_live_state_refusals_naturalness_and_backups(live, projected
     assert run_op(bpy.ops.orthoface.project_take, take=take.name, model=obj.name).finished
     output = draw("VIEW3D_PT_orthoface_output")
     assert ("operator", "orthoface.restore_weights_backup") in output
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The modal operator (issue 21): called with synthetic events, as Blender's event loop would call it
+
+class _Area:
+    """Records what the modal sets as header text (an area of a window; headless Blender has none)."""
+
+    def __init__(self):
+        self.texts = []
+
+    def header_text_set(self, text):
+        self.texts.append(text)
+
+
+def _modal(live, operator_class, events, window=None):
+    """Run the modal's ``invoke`` bookkeeping and then ``modal`` on ``events`` ((type, value) pairs) with a plain
+    object for ``self``; returns (the results, the header texts set)."""
+    from types import SimpleNamespace
+    area = _Area()
+    op = SimpleNamespace(_generation=live._generation, _area=area, _header=None, bl_idname=operator_class.bl_idname,
+                         report=lambda *args: None)
+    for name in ("_set_header", "_finish"):
+        setattr(op, name, getattr(operator_class, name).__get__(op))
+    context = SimpleNamespace(scene=bpy.context.scene, screen=None, window=window)
+    op._set_header(live.header_text(bpy.context.scene))
+    results = [operator_class.modal(op, context, SimpleNamespace(type=kind, value=value)) for kind, value in events]
+    return results, area.texts
+
+
+def test_the_modal_passes_right_click_through_and_stops_on_esc(live, projected):
+    operator_class = bpy.types.ORTHOFACE_OT_live_propagation
+    moves = [("MOUSEMOVE", 'NOTHING')] * 5
+    results, texts = _modal(live, operator_class, moves + [("RIGHTMOUSE", 'PRESS'), ("RIGHTMOUSE", 'RELEASE')]
+                            + moves + [("ESC", 'RELEASE')])
+    assert results == [{'PASS_THROUGH'}] * len(results)
+    assert live.is_live(bpy.context.scene)                               # right-click never stops it
+    assert texts == [live.HEADER_ON]                                      # set once: its text never changed
+    results, texts = _modal(live, operator_class, [("MOUSEMOVE", 'NOTHING'), ("ESC", 'PRESS')])
+    assert results == [{'PASS_THROUGH'}, {'CANCELLED'}]
+    assert not live.is_live(bpy.context.scene) and texts == [live.HEADER_ON, None]
+
+
+def test_an_esc_that_cancels_another_modal_tool_does_not_stop_live_mode(live, projected):
+    from types import SimpleNamespace
+    window = SimpleNamespace(modal_operators=[SimpleNamespace(bl_idname="TRANSFORM_OT_translate")])
+    results, _ = _modal(live, bpy.types.ORTHOFACE_OT_live_propagation, [("ESC", 'PRESS')], window=window)
+    assert results == [{'PASS_THROUGH'}] and live.is_live(bpy.context.scene)
+
+
+def test_the_header_follows_a_refusal_and_is_set_only_when_it_changes(live, projected, blend_data):
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    operator_class = bpy.types.ORTHOFACE_OT_live_propagation
+    from types import SimpleNamespace
+    area = _Area()
+    op = SimpleNamespace(_generation=live._generation, _area=area, _header=None, bl_idname=operator_class.bl_idname,
+                         report=lambda *args: None)
+    op._set_header = operator_class._set_header.__get__(op)
+    op._finish = operator_class._finish.__get__(op)
+    context = SimpleNamespace(scene=bpy.context.scene, screen=None, window=None)
+    move = SimpleNamespace(type="MOUSEMOVE", value='NOTHING')
+    operator_class.modal(op, context, move)
+    obj.orthoface.lock_jaw = True
+    _edit(obj, blend_data, model, "jaw", FRAMES[10:12], 1.0)
+    _update()
+    for _ in range(3):
+        operator_class.modal(op, context, move)
+    assert len(area.texts) == 2 and "refused" in area.texts[-1]
+
+
+def test_an_edit_made_by_a_script_is_found_and_propagated(live, projected, blend_data):
+    """Keys set through RNA with nothing selected (as a script does): found on the update they cause."""
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    name = model.names[model.region_components["jaw"][0]]
+    fcurve = _fcurve(obj, blend_data, name)
+    for point in fcurve.keyframe_points:
+        point.select_control_point = False
+    before = _curves(obj, blend_data, model.names)
+    fcurve.keyframe_points[30].co.y += 0.9
+    _update()
+    assert "Propagated edits of jaw over 1 frame(s)" in live.last_live_message, live.last_live_message
+    after = _curves(obj, blend_data, model.names)
+    moved = np.flatnonzero((after != before).any(axis=1))
+    np.testing.assert_array_equal(moved, [30])
+
+
+def test_after_an_undo_or_redo_a_refused_edit_stays_revertable_or_is_no_longer_offered(live, projected, blend_data,
+                                                                                        run_op):
+    """Issue 23: Revert to Snapshot after an undo or redo reverted 0 frames while the panel kept offering it."""
+    from test_panels import draw
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    bpy.context.scene.orthoface.model = obj
+    obj.orthoface.lock_jaw = True
+    before = _curves(obj, blend_data, model.names)
+    name = _edit(obj, blend_data, model, "jaw", FRAMES[10:14], 1.0)
+    _update()
+    assert live.status(obj)["refused"] == ["jaw"]
+    # A redo that brings the refused edit back (the curves keep it): still refused, and Revert reverts it.
+    live.undo_redo_resync(bpy.context.scene)
+    assert live.status(obj)["refused"] == ["jaw"]
+    out = run_op(bpy.ops.orthoface.resolve_refused_edit, model=obj.name, region="jaw", action='REVERT')
+    assert out.finished and "Reverted jaw on 4 frame(s)" in out.messages("INFO")[-1], out
+    np.testing.assert_array_equal(_curves(obj, blend_data, model.names), before)
+    # An undo that takes the refused edit back: the refusal is no longer offered.
+    _edit(obj, blend_data, model, "jaw", FRAMES[20:22], 1.0)
+    _update()
+    assert live.status(obj)["refused"] == ["jaw"]
+    blend_data.write_keys(_fcurve(obj, blend_data, name), FRAMES, before[:, model.names.index(name)])
+    live.undo_redo_resync(bpy.context.scene)
+    assert live.status(obj)["refused"] == []
+    assert ("operator", "orthoface.resolve_refused_edit") not in draw("VIEW3D_PT_orthoface_weights")
+
+
+def test_without_the_memory_view_edits_are_read_through_rna_and_propagate_the_same(live, projected, blend_data):
+    """operators/blend_data/key_memory.py checks Blender's key layout once a session and turns its views off if it
+    does not match: live mode then reads the curves through foreach_get, with the same result."""
+    key_memory = blend_data.key_memory
+    obj = projected
+    model = addon_module("operators.model").get_model(obj)
+    assert key_memory.records(_fcurve(obj, blend_data, model.names[0])) is not None      # the layout check passed
+    saved = key_memory._verified
+    key_memory._verified = False
+    try:
+        assert key_memory.records(_fcurve(obj, blend_data, model.names[0])) is None
+        before = _curves(obj, blend_data, model.names)
+        _edit(obj, blend_data, model, "jaw", FRAMES[30:33], 1.0)
+        _update()
+        assert "Propagated edits of jaw over 3 frame(s)" in live.last_live_message, live.last_live_message
+        after = _curves(obj, blend_data, model.names)
+        np.testing.assert_array_equal(np.flatnonzero((after != before).any(axis=1)), np.arange(30, 33))
+    finally:
+        key_memory._verified = saved
