@@ -23,7 +23,10 @@ MODULES = (
     "live",
     "backups",
     "gapfill",
-    "preview",
+    "bind",
+    "sample_face",
+    "comparison",
+    "render",
     "report",
 )
 

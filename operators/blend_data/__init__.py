@@ -82,6 +82,8 @@ from .keys import (
 )
 from .shape_keys import (
     add_shape_keys,
+    clear_shape_key_animation,
+    drive_shape_keys,
     key_block_ranges,
     key_block_values,
     read_shape_key_values,
@@ -136,6 +138,8 @@ __all__ = [
     "write_keys",
     "write_locations",
     "add_shape_keys",
+    "clear_shape_key_animation",
+    "drive_shape_keys",
     "key_block_ranges",
     "key_block_values",
     "read_shape_key_values",
