@@ -23,6 +23,7 @@ from ..core import axes, mirror, neutral, sliders, storage
 from ..core.propagate import EDIT_TOLERANCE
 from ..core.regions import REGION_NAMES
 from . import backups, blend_data, propagation
+from . import bind as bind_ops
 from . import control_curves as curves_ops
 from . import model_data as model_ops
 from .base import (
@@ -73,14 +74,9 @@ def _write_shape_keys(obj, model) -> None:
     obj.data.update()
 
 
-def _bound_faces(obj) -> list:
-    from . import preview as preview_ops  # the preview module owns face binding
-    return preview_ops.bound_faces(obj)
-
-
 def _map_faces(obj, model, scale: np.ndarray, rest_values: np.ndarray) -> None:
     """Bound faces follow: key k's delta times scale[k]; the rest moves by the deltas times ``rest_values``."""
-    for face in _bound_faces(obj):
+    for face in bind_ops.bound_faces(obj):
         key = face.data.shape_keys
         if key is None:
             continue
@@ -201,7 +197,7 @@ def flip_sign(obj, name: str) -> None:
     _map_faces(obj, model, scale, np.zeros(len(model.names)))
     block.slider_min, block.slider_max = -block.slider_max, -block.slider_min
     block.value = -block.value
-    for face in _bound_faces(obj):
+    for face in bind_ops.bound_faces(obj):
         face_block = face.data.shape_keys.key_blocks.get(name) if face.data.shape_keys else None
         if face_block is not None:
             face_block.slider_min, face_block.slider_max = block.slider_min, block.slider_max
