@@ -4,7 +4,7 @@
 frame's weights and every residual by its residual, so each frame's pose (``mean + weights @ basis +
 residual``) is unchanged, and the neutral frame's weights and residual are exactly zero. The model's statistics
 (covariances, σ) are about changes and do not move; its naturalness stays measured from the training take's
-mean (``mean_weights``). Retargeting and binding read ``mean`` as the rest pose, so they follow.
+mean (``mean_weights``).
 """
 
 from dataclasses import dataclass
