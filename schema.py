@@ -32,10 +32,18 @@ property = unassigned). The head empty made by stabilisation has ``orthoface_rol
 **Model object** (a mesh): ``orthoface_model`` (``model.to_dict()`` encoded by ``core.codec``),
 ``orthoface_model_token`` (a fresh id per build), ``orthoface_model_take``; after Project Take
 ``orthoface_projection`` (+ ``_token``, ``_take``) and ``orthoface_weights_snapshot``; after a bake
-``orthoface_last_bake``. Every key starts with :data:`PREFIX`, so a rebuild clears them all
-(:func:`clear_model_data`).
+``orthoface_last_bake``; ``orthoface_projection_state`` (JSON: the take's stabilisation, marker set and frame
+range when it was projected, :func:`core.validation.take_state`). Every key starts with :data:`PREFIX`, so a
+rebuild clears them all (:func:`clear_model_data`) but one: ``orthoface_model_id``, the model's identity.
+
+**Identity.** What refers to a model object (its weights backups, a bound face mesh, the face comparison) stores
+its ``orthoface_model_id`` (a uuid made at the first build, kept by rebuilds and renames; :func:`model_ref`,
+:func:`refers_to`), not its name; a tag written before ids existed (a name) still matches by name. A duplicate of
+the object (Shift+D, Alt+D) copies the id: it is recognised as the same model, sharing its backups.
 """
 
+import json
+import uuid
 from dataclasses import dataclass, field, fields
 
 from .core.axes import DEFAULT_UP_AXIS
@@ -90,6 +98,9 @@ EDITED_KEY = PREFIX + "weights_edited"
 BACKUP_OF_KEY = PREFIX + "backup_of"
 BACKUP_REASON_KEY = PREFIX + "backup_reason"
 BACKUP_TIME_KEY = PREFIX + "backup_time"
+# A model object's identity (a uuid, kept by rebuilds and renames), and the state of its take it was projected from.
+MODEL_ID_KEY = PREFIX + "model_id"
+PROJECTION_STATE_KEY = PREFIX + "projection_state"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -203,6 +214,39 @@ def is_model_object(obj) -> bool:
 
 
 def clear_model_data(obj) -> None:
-    """Remove every OrthoFace custom property of ``obj`` (before a rebuild writes its own)."""
-    for key in [key for key in obj.keys() if key.startswith(PREFIX)]:  # noqa: SIM118 -- an ID is not iterable
+    """Remove every OrthoFace custom property of ``obj`` (before a rebuild writes its own) but its identity."""
+    for key in [key for key in obj.keys() if key.startswith(PREFIX) and key != MODEL_ID_KEY]:  # noqa: SIM118
         del obj[key]
+
+
+def model_id(obj) -> str:
+    """The model object's stored identity ('' before its first build, or in a file from before ids)."""
+    return str(obj.get(MODEL_ID_KEY, "")) if obj is not None else ""
+
+
+def model_ref(obj) -> str:
+    """What a reference to model object ``obj`` stores: its id, made now if it has none (call where writing ID
+    properties is allowed: an operator, not a panel's draw)."""
+    if not model_id(obj):
+        obj[MODEL_ID_KEY] = uuid.uuid4().hex
+    return model_id(obj)
+
+
+def refers_to(tag, obj) -> bool:
+    """Whether a stored reference ``tag`` (an id, or a name from before ids) means model object ``obj``."""
+    tag = str(tag or "")
+    return bool(tag) and obj is not None and (tag == model_id(obj) or tag == obj.name)
+
+
+def write_projection_state(obj, state: dict) -> None:
+    obj[PROJECTION_STATE_KEY] = json.dumps(state, sort_keys=True)
+
+
+def read_projection_state(obj) -> dict | None:
+    """The take state recorded by the last Project Take (None in a file from before it was recorded, or when it
+    does not parse: then nothing is compared)."""
+    try:
+        state = json.loads(str(obj.get(PROJECTION_STATE_KEY, "")))
+    except ValueError:
+        return None
+    return state if isinstance(state, dict) else None

@@ -182,7 +182,7 @@ def load_edit(path) -> EditSpec:
     """Read and validate an edit file; errors name the file and the problem."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a BOM (Notepad) is accepted, as in take files
     except OSError as error:
         raise EditSpecError(f"cannot read the edit file {path}: {error.strerror or error}") from None
     except UnicodeDecodeError:

@@ -285,11 +285,19 @@ def _format_rows(frame_numbers: np.ndarray, times: np.ndarray, values_in_units: 
     return "".join(lines).replace("nan", "")
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)      # the only way to read it is to set it: put it straight back
+    os.umask(mask)
+    return mask
+
+
 def _write_atomically(path, pieces) -> None:
     """Write byte pieces to a temporary file beside ``path``, then rename it: never a half-written file."""
     path = Path(path)
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
+        # mkstemp makes the file 0600; the written file gets what open() would give it: 0666 less the umask.
+        os.chmod(temporary, 0o666 & ~_umask())
         with os.fdopen(handle, "wb") as out:
             for piece in pieces:
                 out.write(piece if isinstance(piece, (bytes, bytearray)) else memoryview(piece).cast("B"))

@@ -3,7 +3,8 @@ shape-key action is kept as a named backup (a copy with a fake user, tagged with
 *Restore Weights Backup* (Output panel) puts one back.
 
 A backup is tagged on the action itself (``schema.BACKUP_OF_KEY``), not on the model object, so it survives a
-rebuild, which clears the model object's own properties.
+rebuild, which clears the model object's own properties; the tag is the model's id (``schema.model_ref``), so a
+renamed model keeps its backups.
 """
 
 import time
@@ -25,7 +26,7 @@ def weights_action(obj):
 
 def backups_of(obj) -> list:
     """Backup actions of model object ``obj``, newest first."""
-    found = [action for action in bpy.data.actions if action.get(schema.BACKUP_OF_KEY) == obj.name]
+    found = [action for action in bpy.data.actions if schema.refers_to(action.get(schema.BACKUP_OF_KEY), obj)]
     return sorted(found, key=lambda action: float(action.get(schema.BACKUP_TIME_KEY, 0.0)), reverse=True)
 
 
@@ -38,7 +39,7 @@ def keep_backup(obj, reason: str) -> str | None:
     backup = action.copy()
     backup.name = f"{obj.name} Weights backup"
     backup.use_fake_user = True
-    backup[schema.BACKUP_OF_KEY] = obj.name
+    backup[schema.BACKUP_OF_KEY] = schema.model_ref(obj)      # its id: a rename keeps its backups
     backup[schema.BACKUP_REASON_KEY] = reason
     backup[schema.BACKUP_TIME_KEY] = time.time()
     return backup.name

@@ -48,7 +48,7 @@ from bpy.props import EnumProperty, StringProperty
 
 from .. import props, schema
 from ..core import catmull_rom, live_edits, storage
-from . import blend_data
+from . import blend_data, playback, provenance
 from . import curves as curves_ops
 from . import model as model_ops
 from .base import (
@@ -158,6 +158,7 @@ def _build_state(obj, model, key) -> LiveState:
         else:
             sparse[k] = blend_data.read_key_shape(fcurve)
             current[:, k] = blend_data.sample_fcurve(fcurve, frames)
+    playback.check_finite(current, model.names, frames, what=f"Refused: the weights of '{obj.name}': ")
     # The stored snapshot is float64 weights; where it agrees with the curves within the tolerance, take the
     # curves' exact values, so the exact first pass of each update finds only real edits.
     agrees = ~live_edits.changed_values(snapshot, current)
@@ -228,6 +229,7 @@ def _slider_drag(state: LiveState, model, key, frame: float, locked_columns: np.
     if row is None:
         return None, np.zeros(model.n_components, bool)
     values = blend_data.key_block_values(key).astype(np.float64)[state.block_index]
+    playback.check_finite(values[None], model.names, [frame], what="Refused: the slider of ")
     low, high = blend_data.key_block_ranges(key)
     low, high = low[state.block_index], high[state.block_index]
     curve = np.clip(state.current[row], low, high)
@@ -412,8 +414,10 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     ``fix_curves`` (live mode) first recomputes the handles of moved control keys (Fix Curves)."""
     model = model_ops.get_model(obj)
     key = model_ops.model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
+    # Edit only what plays (no NLA, modifier, mute or driver in the way; never a new action over an animation
+    # elsewhere) and only with one set of locks on the shape keys (operators/playback.py, provenance.py).
+    playback.check_editable(obj, key, model.names)
+    provenance.check_shared_locks(obj)
     if fix_curves and curves_touched:
         # Moved control keys of a fitted curve: make it Catmull-Rom again (its moved key's neighbours get new
         # handles) before diffing, so exactly the frames the spline changed on propagate.
@@ -422,6 +426,13 @@ def sync_model(obj, scene=None, *, incremental: bool = True, refuse_raises: bool
     rows = None
     if _state_is_current(obj, state):
         rows = _read_changes(state, model, key) if curves_touched else np.zeros(0, int)
+        if rows is not None and rows.size:
+            try:
+                playback.check_finite(state.current[rows], model.names, state.frames[rows],
+                                      what=f"Refused: the weights of '{obj.name}': ")
+            except ModelError:
+                _states.pop(obj.session_uid, None)      # found (and refused) again until the value is fixed
+                raise
     if rows is None:
         state = _build_state(obj, model, key)
     _states[obj.session_uid] = state

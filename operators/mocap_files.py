@@ -21,7 +21,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import schema
 from ..core import axes, mocap, regions, stabilize
-from . import blend_data
+from . import blend_data, playback
 from .base import (
     OrthoFaceError,
     OrthoFaceOperator,
@@ -375,7 +375,15 @@ class EXPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, TakeProperty, bpy.types.Ope
         if ext not in EXTENSIONS:
             raise OrthoFaceError(f"Unsupported file type '{ext or '(none)'}': expected {', '.join(EXTENSIONS)}")
         coll = export_take(context, self.take)
+        markers = take_markers(coll)
+        playback.check_location_keys(markers, [schema.marker_label(m) for m in markers], what="Export refused: ")
+        head = take_head(coll) if self.restore_head_motion else None
+        if head is not None:
+            playback.check_location_keys([head], [head.name], what="Export refused: ")
         take = collection_to_take(coll, apply_head=self.restore_head_motion)
+        if np.isinf(take.positions).any():
+            raise OrthoFaceError(f"Export refused: take '{coll.name}' evaluates to an infinite position; nothing "
+                                 f"was written")
         if self.filled_as_gaps:
             take.positions[filled_samples(take_markers(coll), take.n_frames)] = np.nan
         try:

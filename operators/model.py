@@ -36,9 +36,10 @@ from bpy.app.handlers import persistent
 from bpy.props import StringProperty
 
 from .. import props, schema
-from ..core import axes, mocap, planning, skin, storage
+from ..core import axes, mocap, planning, skin, storage, validation
+from ..core.labels import label_list, unique_labels
 from ..core.model import OrthoBlendshapeModel
-from . import backups, blend_data
+from . import backups, blend_data, playback, provenance
 from . import regions as regions_ops
 from .base import (
     ModelError,
@@ -204,6 +205,10 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
         raise ModelError(f"Take '{coll.name}' has no frames")
     positions = read_take_positions(coll, markers, frames)
     modelled = [labels.index(label) for members in by_region.values() for label in members]
+    unseen = validation.never_seen(positions, labels, modelled)
+    if unseen:
+        raise ModelError(f"Marker(s) {label_list(unseen)} of take '{coll.name}' have no sample in any frame: "
+                         f"take them out of their region (Regions panel: None) or fill them, then build again")
     fit = planning.fit_frames(positions, modelled)
     n_gaps = fit.n_gaps
     if n_gaps and not skip_gaps:
@@ -250,6 +255,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
                               slider_min=-planning.SLIDER_RANGE, slider_max=planning.SLIDER_RANGE)
     blend_data.store_arrays(obj, schema.MODEL_KEY, model.to_dict())
     obj[schema.TOKEN_KEY] = uuid.uuid4().hex
+    schema.model_ref(obj)                   # its identity: kept by rebuilds and renames
     obj[schema.MODEL_TAKE_KEY] = take.name
     if parent is not None:
         obj.parent = parent
@@ -341,6 +347,11 @@ def plan_projection(context, take_name: str, model_name: str) -> ProjectionPlan:
     coll = find_take(context, take_name)
     markers = take_markers(coll)
     labels = [schema.marker_label(marker) for marker in markers]
+    try:
+        unique_labels(labels, f"take '{coll.name}'")
+    except ValueError as error:
+        raise ModelError(f"Cannot project: {error} (a marker linked into the take twice? Unlink the copy: "
+                         f"Object > Collection > Remove from Collection)") from error
     missing = [label for label in model.model_labels if label not in labels]
     if missing:
         raise ModelError(f"Take '{coll.name}' lacks {len(missing)} marker(s) the model '{obj.name}' needs: "
@@ -384,6 +395,7 @@ def write_projection(plan: ProjectionPlan) -> None:
         "frames": frames, "valid": valid, "weights": np.where(valid[:, None], projection.written, 0.0)})
     obj[schema.PROJECTION_TOKEN_KEY] = str(obj[schema.TOKEN_KEY])
     obj[schema.PROJECTION_TAKE_KEY] = coll.name
+    provenance.record_projection(obj, coll)
 
 
 ORTHOFACE_OT_build_model.__annotations__.update(props.build_options())
@@ -451,14 +463,15 @@ def plan_bake(context, model_name: str, name: str) -> BakePlan:
         if has_projection(obj) else None
     if data is None:
         raise ModelError(f"Model '{obj.name}' has no projected take to bake: run Project Take first")
-    key = model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
+    provenance.check_current(obj, "Bake Markers")
     frames = data["frames"]
-    # What Blender displays: each curve clamped to its shape key's slider range.
-    keyed = blend_data.read_shape_key_values(key, model.names, frames)
-    shown = planning.displayed_values(keyed, *slider_ranges(key, model.names))
-    n_clamped = int((np.abs(shown - keyed) > 0).sum())
+    # What Blender plays (operators/playback.py): modifiers, mutes and slider ranges evaluated; NLA, drivers and
+    # non-finite values refused.
+    played = playback.played_values(obj, model_key(obj), model.names, frames[data["valid"].astype(bool)],
+                                    what="Bake refused: ")
+    shown = np.zeros((frames.size, model.n_components))
+    shown[data["valid"].astype(bool)] = played.values
+    n_clamped = played.n_clamped
     weights = model.values_to_weights(shown)
     labels = [str(s) for s in data["labels"]]
     try:
@@ -502,7 +515,7 @@ class ORTHOFACE_OT_bake_markers(OrthoFaceOperator, ModelProperty, bpy.types.Oper
             for marker in take_markers(coll):
                 regions_ops.set_marker_region(marker, regions.get(schema.marker_label(marker), ""))
         schema.set_take_fields(coll, baked_from=bake.obj.name)
-        if source is not None and take_head(source) is not None:
+        if source is not None and take_head(source) is not None and provenance.projected_stabilized(bake.obj, source):
             schema.set_take_fields(coll, head_take=source.name)  # in the source's stabilised frame: share its head
         bake.obj[schema.LAST_BAKE_KEY] = coll.name
         take = bake.take.take

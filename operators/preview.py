@@ -53,7 +53,7 @@ from mathutils import Matrix
 from .. import schema
 from ..core import axes, deform, synth
 from ..core.edits import changed_values
-from . import blend_data, compat
+from . import blend_data, compat, playback
 from . import live as live_ops
 from . import model as model_ops
 from .base import (
@@ -358,7 +358,7 @@ def write_bound_face(context, plan: BindPlan, driving: str):
     if face is None:
         name = f"{model_obj.name} Face"
         previous = bpy.data.objects.get(name)
-        if previous is not None and previous.get(schema.FACE_MODEL_KEY) == model_obj.name:
+        if previous is not None and schema.refers_to(previous.get(schema.FACE_MODEL_KEY), model_obj):
             bpy.data.batch_remove([previous, previous.data])          # rebinding the default head: replace it
         mesh = bpy.data.meshes.new(name)
         blend_data.set_mesh_geometry(mesh, plan.vertices, plan.triangles)
@@ -384,7 +384,7 @@ def write_bound_face(context, plan: BindPlan, driving: str):
         source, block = model_key.key_blocks[name], face.data.shape_keys.key_blocks[name]
         block.slider_min, block.slider_max = source.slider_min, source.slider_max
     drive_shape_keys(face.data.shape_keys, model_key, model.names, driving)
-    face[schema.FACE_MODEL_KEY] = model_obj.name
+    face[schema.FACE_MODEL_KEY] = schema.model_ref(model_obj)     # by id: a renamed model keeps its face
     face[schema.FACE_TOKEN_KEY] = str(model_obj[schema.TOKEN_KEY])
     face[schema.FACE_DRIVING_KEY] = driving
     face[schema.FACE_ALIGNMENT_KEY] = plan.alignment.summary(plan.unit_mm, " mm")
@@ -394,10 +394,11 @@ def write_bound_face(context, plan: BindPlan, driving: str):
 
 
 def bound_faces(model_obj) -> list:
-    """Face meshes bound to ``model_obj`` (by name and build token), comparison copies excluded."""
+    """Face meshes bound to ``model_obj`` (by its id and build token), comparison copies excluded."""
     token = str(model_obj.get(schema.TOKEN_KEY, ""))
-    return [obj for obj in bpy.data.objects if obj.type == 'MESH' and obj.get(schema.FACE_MODEL_KEY) ==
-            model_obj.name and obj.get(schema.FACE_TOKEN_KEY) == token and schema.COMPARISON_KEY not in obj]
+    return [obj for obj in bpy.data.objects if obj.type == 'MESH' and schema.refers_to(
+            obj.get(schema.FACE_MODEL_KEY), model_obj) and obj.get(schema.FACE_TOKEN_KEY) == token
+            and schema.COMPARISON_KEY not in obj]
 
 
 _ALIGNMENTS = [
@@ -474,8 +475,8 @@ class ORTHOFACE_OT_bind_face_mesh(OrthoFaceOperator, ModelProperty, bpy.types.Op
 # The comparison
 
 def comparison_collection(model_obj):
-    coll = bpy.data.collections.get(f"{model_obj.name} Comparison")
-    return coll if coll is not None and coll.get(schema.COMPARISON_KEY) == model_obj.name else None
+    found = [coll for coll in bpy.data.collections if schema.refers_to(coll.get(schema.COMPARISON_KEY), model_obj)]
+    return found[0] if found else None
 
 
 _ORIGINAL_CACHE: dict = {}
@@ -517,7 +518,7 @@ def comparison_values(model_obj, fresh: bool = True) -> tuple[np.ndarray, dict[s
         raise ModelError(f"Model '{model_obj.name}' has no projected take: run Project Take first")
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
     key = model_ops.model_key(model_obj)
-    current_values = blend_data.read_shape_key_values(key, model.names, frames)
+    current_values = playback.played_values(model_obj, key, model.names, frames).values   # what the viewport plays
     current = model.values_to_weights(current_values)
     original = _projected_take_weights(model_obj, model, frames, fresh)
     # Edits not propagated yet, and those the animator made before each propagation (kept by operators/live.py).
@@ -537,7 +538,7 @@ def comparison_values(model_obj, fresh: bool = True) -> tuple[np.ndarray, dict[s
 def _new_object(name, data, coll, panel, role, model_obj):
     obj = bpy.data.objects.new(name, data)
     coll.objects.link(obj)
-    obj[schema.COMPARISON_KEY] = model_obj.name
+    obj[schema.COMPARISON_KEY] = schema.model_ref(model_obj)
     obj[schema.COMPARISON_PANEL_KEY] = panel
     obj[schema.COMPARISON_ROLE_KEY] = role
     return obj
@@ -600,7 +601,7 @@ def build_comparison(context, model_obj, display: str):
     face = faces[0] if faces else None
     remove_comparison(model_obj)
     coll = bpy.data.collections.new(f"{model_obj.name} Comparison")
-    coll[schema.COMPARISON_KEY] = model_obj.name
+    coll[schema.COMPARISON_KEY] = schema.model_ref(model_obj)
     context.scene.collection.children.link(coll)
     step = _panel_step(face, model_obj)
     model_key = model_ops.model_key(model_obj)

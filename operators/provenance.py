@@ -1,0 +1,77 @@
+"""Derived data knows where it came from: a projection records the state of its take (stabilisation, marker set,
+frame range; :func:`core.validation.take_state`), and what would mix a projection with a later state of its take
+refuses (Bake Markers: its residuals and head motion are the take's as projected). Also the one check for linked
+duplicates: objects sharing a model's shape keys with different locks.
+"""
+
+import bpy
+
+from .. import props, schema
+from ..core import validation
+from .base import ModelError
+from .take_data import take_head, take_markers, take_sample_frames
+
+
+def take_state(coll) -> dict:
+    """The current state of take ``coll`` that a projection depends on."""
+    info = schema.read_take_info(coll)
+    markers = take_markers(coll)
+    frames = take_sample_frames(coll, markers)
+    return validation.take_state(
+        stabilized=bool(info.stabilized or any(schema.is_head(obj) for obj in coll.objects)),
+        reference_markers=info.reference_markers, reference_frame=info.reference_frame,
+        labels=[schema.marker_label(marker) for marker in markers], frame_start=info.frame_start,
+        frame_step=info.frame_step, n_frames=int(frames.size))
+
+
+def record_projection(obj, coll) -> None:
+    """Project Take: remember the state of ``coll`` the projection on model object ``obj`` comes from."""
+    schema.write_projection_state(obj, take_state(coll))
+
+
+def projection_changes(obj) -> list[str]:
+    """How the projected take changed since Project Take (empty when it did not, when no state was recorded, or
+    when the take is gone: then there is nothing to mix)."""
+    recorded = schema.read_projection_state(obj)
+    coll = bpy.data.collections.get(str(obj.get(schema.PROJECTION_TAKE_KEY, "")))
+    if recorded is None or not schema.is_take(coll):
+        return []
+    return validation.state_changes(recorded, take_state(coll))
+
+
+def check_current(obj, what: str) -> None:
+    """ModelError when the take projected onto ``obj`` changed since (``what`` names the refusing operator)."""
+    changes = projection_changes(obj)
+    if changes:
+        take = str(obj.get(schema.PROJECTION_TAKE_KEY, ""))
+        raise ModelError(f"{what} refused: take '{take}' changed since it was projected onto '{obj.name}' "
+                         f"({'; '.join(changes)}), so the stored projection no longer matches it. Project the take "
+                         f"again (Project Take), then {what}")
+
+
+def projected_stabilized(obj, source) -> bool:
+    """Whether the projection on ``obj`` was made from the stabilised take (its bake then shares the source's
+    head); without a record, whether the source has a head now."""
+    recorded = schema.read_projection_state(obj)
+    if recorded is not None and "stabilized" in recorded:
+        return bool(recorded["stabilized"])
+    return source is not None and take_head(source) is not None
+
+
+def sharing_objects(obj) -> list:
+    """Other model objects that play the same shape keys as ``obj`` (a linked duplicate, Alt+D)."""
+    key = obj.data.shape_keys if obj.type == 'MESH' else None
+    if key is None:
+        return []
+    return [other for other in bpy.data.objects if other != obj and other.type == 'MESH'
+            and other.data.shape_keys == key and schema.is_model_object(other)]
+
+
+def check_shared_locks(obj) -> None:
+    """ModelError when objects sharing ``obj``'s shape keys lock different regions (live edits refused)."""
+    others = sharing_objects(obj)
+    if not others:
+        return
+    message = validation.conflicting_locks({o.name: props.locked_regions(o) for o in [obj, *others]})
+    if message:
+        raise ModelError(message)
