@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup lint test test-lts test-45 test-52 test-package test-core test-blender demo bench validate wheels package clean
+.PHONY: setup lint test test-lts test-45 test-52 test-53 test-package test-core test-blender demo bench validate wheels package clean
 
 setup: $(STAMP)
 
@@ -54,6 +54,12 @@ test-52:
 	@if [ -z "$(PY313)" ]; then $(NO_PY313); else \
 	  $(MAKE) --no-print-directory .venv-52/.installed && .venv-52/bin/python -m pytest -q tests/core tests/blender; fi
 
+# Blender 5.3, the current release: Python 3.13 and numpy 2 like 5.2; core and Blender tests.
+$(eval $(call blender_venv,.venv-53,requirements-53.txt,$(PY313)))
+test-53:
+	@if [ -z "$(PY313)" ]; then $(NO_PY313); else \
+	  $(MAKE) --no-print-directory .venv-53/.installed && .venv-53/bin/python -m pytest -q tests/core tests/blender; fi
+
 test-core: setup
 	$(PY) -m pytest -q tests/core
 
@@ -73,8 +79,11 @@ validate: setup
 	$(PY) $(BLENDER_EXT) validate .
 
 # The wheels the manifest lists, fetched for every platform we ship and both Pythons Blender runs (3.11 for
-# 4.2-5.0, 3.13 for 5.1+). pip only downloads them; it installs nothing.
-WHEEL_PLATFORMS := manylinux_2_28_x86_64 macosx_14_0_arm64 macosx_10_14_x86_64 win_amd64
+# 4.2-5.0, 3.13 for 5.1+). pip only downloads them; it installs nothing. Each platform names the oldest OS that
+# scipy 1.17.1 has a wheel for (pip picks the newest wheel not newer than it): macOS arm64 12.0, not 14.0, since
+# Blender runs on macOS 11+; .ci/check_wheels.py (run by `make package`) checks every wheel's minimum OS against
+# the oldest OS the Blender versions we support run on, and the README names the gap (arm64 macOS 11).
+WHEEL_PLATFORMS := manylinux_2_28_x86_64 macosx_12_0_arm64 macosx_10_14_x86_64 win_amd64
 WHEEL_PYTHONS := 3.11 3.13
 wheels: setup
 	mkdir -p wheels
@@ -86,11 +95,12 @@ wheels: setup
 
 # One installable zip per platform in dist/ (Edit > Preferences > Get Extensions > Install from Disk).
 package: wheels validate
+	$(PY) .ci/check_wheels.py blender_manifest.toml
 	mkdir -p dist
 	$(PY) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 
 # The shipped zip installed into a Blender whose Python has neither scipy nor py-c3d, then the whole job run:
-# proves the bundled wheels carry the add-on, on Blender 5.0 (Python 3.11) and 5.2 (Python 3.13).
+# proves the bundled wheels carry the add-on, on Blender 5.0 (Python 3.11), 5.2 and 5.3 (Python 3.13).
 PKG_ZIP := dist/orthoface-$(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)-linux_x64.zip
 # --confcutdir: tests/conftest.py needs hypothesis, which a bare Blender does not have.
 PKG_TEST = ORTHOFACE_PACKAGE_ZIP=$(CURDIR)/$(PKG_ZIP) $(1)/bin/python -m pytest -q -p no:cacheprovider \
@@ -106,11 +116,13 @@ $(1)/.installed: $(2)
 endef
 $(eval $(call package_venv,.venv-pkg,requirements.txt,$(PYTHON)))
 $(eval $(call package_venv,.venv-pkg-52,requirements-52.txt,$(PY313)))
+$(eval $(call package_venv,.venv-pkg-53,requirements-53.txt,$(PY313)))
 
 test-package: package .venv-pkg/.installed
 	$(call PKG_TEST,.venv-pkg)
 	@if [ -z "$(PY313)" ]; then $(NO_PY313); else \
-	  $(MAKE) --no-print-directory .venv-pkg-52/.installed && $(call PKG_TEST,.venv-pkg-52); fi
+	  $(MAKE) --no-print-directory .venv-pkg-52/.installed && $(call PKG_TEST,.venv-pkg-52) && \
+	  $(MAKE) --no-print-directory .venv-pkg-53/.installed && $(call PKG_TEST,.venv-pkg-53); fi
 
 clean:
-	rm -rf $(VENV) .venv-lts .venv-45 .venv-52 .venv-pkg .venv-pkg-52 .pytest_cache .hypothesis build dist wheels
+	rm -rf $(VENV) .venv-lts .venv-45 .venv-52 .venv-53 .venv-pkg .venv-pkg-52 .venv-pkg-53 .pytest_cache .hypothesis build dist wheels

@@ -22,8 +22,8 @@ def test_nonfinite_message_names_the_first_bad_value_its_kind_and_the_rest():
 
 
 def _state(**changes):
-    state = dict(stabilized=False, reference_markers=[], reference_frame=0, labels=["b", "a"], frame_start=1.0,
-                 frame_step=1.0, n_frames=60)
+    state = {"stabilized": False, "reference_markers": [], "reference_frame": 0, "labels": ["b", "a"],
+             "frame_start": 1.0, "frame_step": 1.0, "n_frames": 60}
     state.update(changes)
     return validation.take_state(**state)
 
@@ -34,10 +34,10 @@ def test_take_state_is_json_and_ignores_marker_order():
 
 
 @pytest.mark.parametrize(("after", "phrase"), [
-    (dict(stabilized=True, reference_markers=["nose"]), "its head motion was removed"),
-    (dict(labels=["a"]), "its markers changed (removed 'b')"),
-    (dict(labels=["a", "b", "c"]), "its markers changed (added 'c')"),
-    (dict(n_frames=50), "its frame range changed (1-60, 60 samples -> 1-50, 50 samples)"),
+    ({"stabilized": True, "reference_markers": ["nose"]}, "its head motion was removed"),
+    ({"labels": ["a"]}, "its markers changed (removed 'b')"),
+    ({"labels": ["a", "b", "c"]}, "its markers changed (added 'c')"),
+    ({"n_frames": 50}, "its frame range changed (1-60, 60 samples -> 1-50, 50 samples)"),
 ])
 def test_state_changes_name_each_change(after, phrase):
     assert validation.state_changes(_state(), _state(**after)) == [phrase]
