@@ -316,7 +316,7 @@ def test_rebuild_replaces_cleanly(demo, run_op, model_ops, blend_data, schema):
     assert [b.name for b in obj.data.shape_keys.key_blocks] == ["Basis"] + model.names
     # The old weights action is replaced by its backup (never lose an edit: operators/backups.py).
     assert len(bpy.data.meshes) == meshes and len(bpy.data.actions) == actions
-    assert [a[schema.BACKUP_OF_KEY] for a in bpy.data.actions if schema.BACKUP_OF_KEY in a] == [obj.name]
+    assert [a[schema.BACKUP_OF_KEY] for a in bpy.data.actions if schema.BACKUP_OF_KEY in a] == [schema.model_id(obj)]
     assert len(bpy.data.shape_keys) == 1
     assert schema.PROJECTION_KEY not in obj                       # the old projection does not apply
     assert schema.PREFIX + "added_by_a_later_step" not in obj and obj["the_animators_own"] == "kept"
