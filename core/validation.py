@@ -90,9 +90,10 @@ def conflicting_locks(lock_sets: Mapping[str, Sequence[str]]) -> str | None:
     def locks(name):
         return ", ".join(sorted(lock_sets[name])) or "none"
     listing = "; ".join(f"'{name}' locks {locks(name)}" for name in names)
-    return (f"{label_list(names)} share one set of shape keys (a linked duplicate, Alt+D) with different locks "
-            f"({listing}): an edit would move regions one of them locks. Give them the same locks, or make the "
-            f"duplicate's data single-user (Object > Relations > Make Single User > Object & Data)")
+    return (f"{label_list(names)} share one set of shape keys (a linked duplicate, Alt+D) or weights curves, with "
+            f"different locks ({listing}): an edit would move regions one of them locks. Give them the same locks, "
+            f"or make the duplicate's data single-user (Object > Relations > Make Single User > Object, Data & "
+            f"Actions)")
 
 
 def never_seen(positions: np.ndarray, labels: Sequence[str], columns: Sequence[int] | None = None) -> list[str]:

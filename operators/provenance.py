@@ -58,13 +58,30 @@ def projected_stabilized(obj, source) -> bool:
     return source is not None and take_head(source) is not None
 
 
+def _played_curves(key):
+    """What identifies the curves a Key plays: (action, slot handle) on layered builds, the action on legacy ones."""
+    anim_data = key.animation_data
+    if anim_data is None or anim_data.action is None:
+        return None
+    slot = getattr(anim_data, "action_slot", None)
+    return anim_data.action, (slot.handle if slot is not None else None)
+
+
 def sharing_objects(obj) -> list:
-    """Other model objects that play the same shape keys as ``obj`` (a linked duplicate, Alt+D)."""
+    """Other model objects that play the same shape keys as ``obj`` (a linked duplicate, Alt+D), or the same
+    weights curves (a duplicate whose shape keys play the same action and slot)."""
     key = obj.data.shape_keys if obj.type == 'MESH' else None
     if key is None:
         return []
-    return [other for other in bpy.data.objects if other != obj and other.type == 'MESH'
-            and other.data.shape_keys == key and schema.is_model_object(other)]
+    curves = _played_curves(key)
+    found = []
+    for other in bpy.data.objects:
+        if other == obj or other.type != 'MESH' or not schema.is_model_object(other):
+            continue
+        other_key = other.data.shape_keys
+        if other_key == key or (other_key is not None and curves is not None and _played_curves(other_key) == curves):
+            found.append(other)
+    return found
 
 
 def check_shared_locks(obj) -> None:
