@@ -28,7 +28,7 @@ from .. import schema
 from ..core import edit_spec, planning
 from ..core import report as core_report
 from ..core.propagate import METHODS
-from ..operators import blend_data
+from ..operators import blend_data, playback
 from ..operators import curves as curves_ops
 from ..operators import model as model_ops
 from ..operators.base import OrthoFaceError, find_model_object
@@ -364,6 +364,10 @@ def apply_edit(spec: edit_spec.EditSpec, model_name: str = "") -> str:
     key = model_ops.model_key(obj)
     if snapshot is None or key is None:
         raise CommandError(f"model '{obj.name}' has no projected take to edit: run project first")
+    try:
+        playback.check_editable(obj, key, model.names)      # only what plays is edited (operators/playback.py)
+    except OrthoFaceError as error:
+        raise CommandError(str(error)) from None
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
     first, last = edit_spec.frame_span(spec)
     if last < frames[0] or first > frames[-1]:
