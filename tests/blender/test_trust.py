@@ -377,8 +377,11 @@ def test_project_take_with_a_marker_linked_twice_is_a_clean_refusal(projected, r
     assert not out.finished, out
     assert "duplicate marker labels" in out.messages("ERROR")[0] and "Traceback" not in str(out.reports)
     assert scene_state() == state
-    for operator, kwargs in ((bpy.ops.orthoface.build_model, {"take": coll.name, "name": "again"}),):
-        assert not run_op(operator, **kwargs).finished                   # as Build refused it already
+    build = run_op(bpy.ops.orthoface.build_model, take=coll.name, name="again")          # as Build and Export
+    export = run_op(bpy.ops.export_anim.facial_mocap, take=coll.name, filepath=str(demo_path.with_suffix(".c3d")))
+    for out in (build, export):
+        assert not out.finished and "duplicate marker label" in out.messages("ERROR")[0], out
+    assert scene_state() == state
 
 
 def test_build_names_a_marker_missing_in_every_frame(scene, run_op, core, tmp_path):
