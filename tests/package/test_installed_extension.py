@@ -58,7 +58,7 @@ def test_bundled_wheels_carry_the_whole_job(installed, tmp_path):
 
 
 # Blender's platform names in the zip names -> the platform tag of the wheels that zip must carry.
-PLATFORM_WHEEL_TAGS = {"linux_x64": "manylinux", "macos_arm64": "macosx_14_0_arm64",
+PLATFORM_WHEEL_TAGS = {"linux_x64": "manylinux", "macos_arm64": "macosx_12_0_arm64",
                        "macos_x64": "macosx_10_14_x86_64", "windows_x64": "win_amd64"}
 
 
@@ -67,7 +67,7 @@ def _platform(zip_path: Path) -> str:
 
 
 def test_every_platform_zip_carries_scipy_for_python_311_and_313():
-    """One zip per platform serves Blender 4.2-5.2: each holds py-c3d and its platform's cp311 and cp313 scipy,
+    """One zip per platform serves Blender 4.2-5.3: each holds py-c3d and its platform's cp311 and cp313 scipy,
     and lists exactly those wheels (the zips we cannot install here are checked by their contents)."""
     zips = sorted(Path(ZIP).parent.glob(Path(ZIP).name.replace("linux_x64", "*")))
     assert {_platform(path) for path in zips} == set(PLATFORM_WHEEL_TAGS)
