@@ -35,7 +35,7 @@ from bpy.props import EnumProperty, FloatProperty
 
 from .. import schema
 from ..core import catmull_rom, storage
-from . import backups, blend_data
+from . import backups, blend_data, playback
 from . import model as model_ops
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, projected_model_poll
 
@@ -102,7 +102,8 @@ def read_curves_context(context, model_name: str) -> CurvesContext:
     if not model_ops.has_projection(obj):
         raise ModelError(f"Model '{obj.name}' has no projected take: run Project Take first")
     key = model_ops.model_key(obj)
-    if key is None or key.animation_data is None or key.animation_data.action is None:
+    playback.check_editable(obj, key, model.names)     # fitting rewrites keys: only keys that are what plays
+    if key.animation_data is None or key.animation_data.action is None:
         raise ModelError(f"Model '{obj.name}' has no shape-key animation: run Project Take first")
     snapshot = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
     if snapshot is None:
@@ -112,6 +113,7 @@ def read_curves_context(context, model_name: str) -> CurvesContext:
         raise ModelError(f"Model '{obj.name}' lost the F-curves of {', '.join(missing)}: run Project Take again")
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
     values = blend_data.read_shape_key_values(key, model.names, frames)
+    playback.check_finite(values[valid], model.names, frames[valid], what=f"The weights of '{obj.name}': ")
     return CurvesContext(obj, model, key, frames, valid, snapshot["weights"], values, model.values_to_weights(values))
 
 

@@ -444,3 +444,18 @@ def test_exports_get_the_users_umask(projected, run_op, tmp_path, ext):
         assert (path.stat().st_mode & 0o777) == 0o640
     finally:
         os.umask(previous)
+
+
+def test_fit_curves_refuses_a_nan_key_and_an_nla_push_down(projected, run_op, blend_data):
+    _, obj = projected
+    model = _model(obj)
+    jaw = _component(model, "jaw")
+    _set_key(_fcurve(obj, blend_data, jaw), 9.0, math.nan)
+    state = scene_state()
+    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name)
+    assert not out.finished and f"'{jaw}' is NaN on frame 9" in out.messages("ERROR")[0]
+    assert scene_state() == state
+    _set_key(_fcurve(obj, blend_data, jaw), 9.0, 0.0)
+    _push_down(obj)
+    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name)
+    assert not out.finished and "NLA strip" in out.messages("ERROR")[0]
