@@ -14,7 +14,7 @@ import bpy
 import pytest
 from conftest import import_and_project
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 
 def _operators(addon):

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import import_and_project, scene_state
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 FRAMES = np.arange(1, 61, dtype=float)
 TOLERANCE_M = 1e-5          # 0.01 mm: float32 keys on positions of about 0.1 m

@@ -18,7 +18,7 @@ from conftest import import_and_project
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 
 REGIONS = ["jaw", "forehead", "lower_lip", "left_eyebrow", "upper_lip"]
 N_FRAMES = 15
