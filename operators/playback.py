@@ -60,27 +60,29 @@ def _playing_strips(anim_data) -> list[str]:
             for strip in track.strips if not strip.mute]
 
 
-def _names_missing(key, names) -> list[str]:
-    return [name for name in names if key is None or key.key_blocks.get(name) is None]
-
-
 def refusal(obj, key, names, *, editing: bool) -> str | None:
     """Why the weights of model object ``obj`` (shape keys ``names`` of Key ``key``) cannot be read as they play
     (``editing``: or edited through their keys), or None. See the module docstring for what is refused."""
     if key is None:
         return f"Model '{obj.name}' has no shape keys; rebuild it"
-    missing = _names_missing(key, names)
-    if missing:
-        return f"Model '{obj.name}' lost shape keys {', '.join(missing)}; rebuild it"
     if not key.use_relative:
         return f"The shape keys of '{obj.name}' are absolute (not relative): turn Relative back on"
-    for name in names:
-        block = key.key_blocks[name]
+    wanted, reference, muted = set(names), key.reference_key, []
+    for block in key.key_blocks:          # one pass over the blocks: this runs on every live update
+        name = block.name
+        if name not in wanted:
+            continue
+        wanted.discard(name)
         if block.vertex_group:
             return (f"Shape key '{name}' of '{obj.name}' is limited to vertex group '{block.vertex_group}': the "
                     f"model's weights move every marker; clear its Vertex Group")
-        if block.relative_key != key.reference_key:
+        if block.relative_key != reference:
             return f"Shape key '{name}' of '{obj.name}' is relative to '{block.relative_key.name}', not the basis"
+        if block.mute:
+            muted.append(name)
+    if wanted:
+        missing = [name for name in names if name in wanted]
+        return f"Model '{obj.name}' lost shape keys {', '.join(missing)}; rebuild it"
     anim_data = key.animation_data
     paths = {blend_data.shape_key_data_path(name): name for name in names}
     if anim_data is not None:
@@ -109,7 +111,6 @@ def refusal(obj, key, names, *, editing: bool) -> str | None:
     if anim_data is None or anim_data.action is None:
         return (f"Model '{obj.name}' has no weights action (its shape keys are not animated): Restore Weights "
                 f"Backup or Project Take again; OrthoFace will not create an action over whatever you moved")
-    muted = [name for name in names if key.key_blocks[name].mute]
     if muted:
         return (f"Shape key '{muted[0]}' of '{obj.name}' is muted: the viewport shows it at 0, and propagating "
                 f"would edit a curve you do not see; unmute it")

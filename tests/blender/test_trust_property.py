@@ -29,7 +29,9 @@ _BASE: dict = {}
 
 
 def _base_file(tmp_path_factory, run_op, core) -> str:
+    """The projected short take, saved once per session from an empty file."""
     if "path" not in _BASE:
+        bpy.ops.wm.read_homefile(use_empty=True)
         take = core.synth.demo_take(seconds=N_FRAMES / 30.0, rate=30.0, seed=7)
         folder = tmp_path_factory.mktemp("property")
         path = folder / "prop.csv"
@@ -72,8 +74,8 @@ class Run:
         return [obj for obj in bpy.data.objects if schema.is_model_object(obj)]
 
     def curves(self) -> dict:
-        """{Key datablock name: (F, K) curve values} of every model's shape keys."""
-        return {obj.data.shape_keys.name: self.blend_data.read_shape_key_values(obj.data.shape_keys, self.names,
+        """{Key datablock: (F, K) curve values} of every model's shape keys."""
+        return {obj.data.shape_keys.as_pointer(): self.blend_data.read_shape_key_values(obj.data.shape_keys, self.names,
                                                                                  FRAMES)
                 for obj in self.models() if obj.data.shape_keys is not None}
 
@@ -83,7 +85,7 @@ class Run:
         for obj in self.models():
             if obj.data.shape_keys is None:
                 continue
-            columns = locked.setdefault(obj.data.shape_keys.name, set())
+            columns = locked.setdefault(obj.data.shape_keys.as_pointer(), set())
             for region in props.locked_regions(obj):
                 columns.update(int(c) for c in self.region_columns.get(region, ()))
         return locked
@@ -112,7 +114,7 @@ class Run:
                 if first + 1 <= point.co[0] <= first + count:
                     point.co = (point.co[0], point.co[1] + amount)
             self.update()
-            return {(key.name, column)}
+            return {(key.as_pointer(), column)}
         if kind == "drag":
             region, amount, frame = args
             column = int(self.region_columns[region][0])
@@ -120,7 +122,7 @@ class Run:
             block = key.key_blocks[self.names[column]]
             block.value = block.value + amount
             self.update()
-            return {(key.name, column)}
+            return {(key.as_pointer(), column)}
         if kind == "lock":
             region, on, which = args
             models = self.models()
@@ -195,12 +197,12 @@ def test_random_sequences_keep_locks_bake_playback_and_never_raise(addon, run_op
             before, locked = run.curves(), run.locked_columns()
             edited = run.step(step)
             after = run.curves()
-            for key_name, columns in locked.items():
-                if key_name not in before or key_name not in after:
+            for key, columns in locked.items():
+                if key not in before or key not in after:
                     continue
-                kept = sorted(c for c in columns if (key_name, c) not in edited)
-                np.testing.assert_array_equal(after[key_name][:, kept], before[key_name][:, kept],
-                                              err_msg=f"a locked region moved on {key_name} at step {step}")
+                kept = sorted(c for c in columns if (key, c) not in edited)
+                np.testing.assert_array_equal(after[key][:, kept], before[key][:, kept],
+                                              err_msg=f"a locked region moved at step {step}")
     finally:
         if live.is_live(bpy.context.scene):
             live.stop_live(bpy.context.scene)
