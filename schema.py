@@ -36,10 +36,12 @@ property = unassigned). The head empty made by stabilisation has ``orthoface_rol
 range when it was projected, :func:`core.validation.take_state`). Every key starts with :data:`PREFIX`, so a
 rebuild clears them all (:func:`clear_model_data`) but one: ``orthoface_model_id``, the model's identity.
 
-**Identity.** What refers to a model object (its weights backups, a bound face mesh, the face comparison) stores
-its ``orthoface_model_id`` (a uuid made at the first build, kept by rebuilds and renames; :func:`model_ref`,
-:func:`refers_to`), not its name; a tag written before ids existed (a name) still matches by name. A duplicate of
-the object (Shift+D, Alt+D) copies the id: it is recognised as the same model, sharing its backups.
+**Identity.** Project Take stores the take's ``orthoface_take_id`` (made then, on the collection) in the model's
+``orthoface_projection_take_id``, so a renamed take is still the projected one (:func:`take_ref`). What refers to a
+model object (its weights backups, a bound face mesh, the face comparison) stores its ``orthoface_model_id`` (a
+uuid made at the first build, kept by rebuilds and renames; :func:`model_ref`, :func:`refers_to`), not its name; a
+tag written before ids existed (a name) still matches by name. A duplicate of the object (Shift+D, Alt+D) copies
+the id: it is recognised as the same model, sharing its backups.
 """
 
 import json
@@ -101,6 +103,9 @@ BACKUP_TIME_KEY = PREFIX + "backup_time"
 # A model object's identity (a uuid, kept by rebuilds and renames), and the state of its take it was projected from.
 MODEL_ID_KEY = PREFIX + "model_id"
 PROJECTION_STATE_KEY = PREFIX + "projection_state"
+# A take's identity (made when a model is projected from it) and, on the model, the projected take's.
+TAKE_ID_KEY = PREFIX + "take_id"
+PROJECTION_TAKE_ID_KEY = PREFIX + "projection_take_id"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -236,6 +241,17 @@ def refers_to(tag, obj) -> bool:
     """Whether a stored reference ``tag`` (an id, or a name from before ids) means model object ``obj``."""
     tag = str(tag or "")
     return bool(tag) and obj is not None and (tag == model_id(obj) or tag == obj.name)
+
+
+def take_ref(collection) -> str:
+    """What a reference to take ``collection`` stores: its id, made now if it has none (an operator only)."""
+    if not collection.get(TAKE_ID_KEY):
+        collection[TAKE_ID_KEY] = uuid.uuid4().hex
+    return str(collection[TAKE_ID_KEY])
+
+
+def take_id(collection) -> str:
+    return str(collection.get(TAKE_ID_KEY, "")) if collection is not None else ""
 
 
 def write_projection_state(obj, state: dict) -> None:

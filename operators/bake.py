@@ -60,7 +60,8 @@ def plan_bake(context, model_name: str, name: str) -> BakePlan:
     except ValueError as error:
         raise ModelError(f"The projection stored in '{obj.name}' does not match its model: {error}") from error
     up_axis, scale = str(data["up_axis"]), float(data["scale"])
-    source = str(obj.get(schema.PROJECTION_TAKE_KEY, obj.name))
+    projected = provenance.projected_take(obj)          # by id: a renamed take is still the source
+    source = projected.name if projected is not None else str(obj.get(schema.PROJECTION_TAKE_KEY, obj.name))
     take = mocap.Take(labels=labels, positions=axes.to_file(positions, up_axis, scale),
                       rate=float(data["rate"]), first_frame=int(data["first_frame"]), source_units="m",
                       source_path="")

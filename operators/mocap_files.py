@@ -21,7 +21,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import schema
 from ..core import axes, mocap, regions, stabilize
-from . import blend_data, playback
+from . import blend_data, playback, provenance
 from .base import (
     OrthoFaceError,
     OrthoFaceOperator,
@@ -340,7 +340,8 @@ def export_take(context, name: str = ""):
     if baked is not None:
         settings = getattr(context.scene, "orthoface", None)
         active = settings.take if settings is not None else ""
-        if not active or active == str(model_obj.get(schema.PROJECTION_TAKE_KEY, "")):
+        projected = provenance.projected_take(model_obj)
+        if not active or (projected is not None and active == projected.name):
             return baked
     return find_take(context)
 

@@ -304,6 +304,7 @@ def write_projection(plan: ProjectionPlan) -> None:
         "frames": frames, "valid": valid, "weights": np.where(valid[:, None], projection.written, 0.0)})
     obj[schema.PROJECTION_TOKEN_KEY] = str(obj[schema.TOKEN_KEY])
     obj[schema.PROJECTION_TAKE_KEY] = coll.name
+    obj[schema.PROJECTION_TAKE_ID_KEY] = schema.take_ref(coll)     # found again after a rename
     provenance.record_projection(obj, coll)
 
 

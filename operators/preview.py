@@ -53,7 +53,7 @@ from mathutils import Matrix
 from .. import schema
 from ..core import axes, deform, synth
 from ..core.edits import changed_values
-from . import blend_data, compat, playback
+from . import blend_data, compat, playback, provenance
 from . import live as live_ops
 from . import model as model_ops
 from .base import (
@@ -498,8 +498,8 @@ def _projected_take_weights(model_obj, model, frames, fresh: bool) -> np.ndarray
 def _read_projected_take(model_obj, model, frames) -> np.ndarray:
     from .take_data import read_take_positions, take_markers
 
-    take = bpy.data.collections.get(str(model_obj.get(schema.PROJECTION_TAKE_KEY, "")))
-    if take is None or not schema.is_take(take):
+    take = provenance.projected_take(model_obj)      # by id: a renamed take is still the projected one
+    if take is None:
         raise PreviewError(f"The take projected onto '{model_obj.name}' is gone; project a take again")
     markers = take_markers(take)
     labels = [schema.marker_label(m) for m in markers]

@@ -24,6 +24,18 @@ def take_state(coll) -> dict:
         frame_step=info.frame_step, n_frames=int(frames.size))
 
 
+def projected_take(obj):
+    """The take collection model object ``obj`` was projected from: by its stored id (a renamed take is still
+    it), else by name (files from before ids); None when it is gone."""
+    wanted, name = str(obj.get(schema.PROJECTION_TAKE_ID_KEY, "")), str(obj.get(schema.PROJECTION_TAKE_KEY, ""))
+    if wanted:
+        found = [coll for coll in bpy.data.collections if schema.take_id(coll) == wanted and schema.is_take(coll)]
+        if found:                              # a copied take shares the id: the one with the stored name first
+            return next((coll for coll in found if coll.name == name), found[0])
+    coll = bpy.data.collections.get(name)
+    return coll if schema.is_take(coll) else None
+
+
 def record_projection(obj, coll) -> None:
     """Project Take: remember the state of ``coll`` the projection on model object ``obj`` comes from."""
     schema.write_projection_state(obj, take_state(coll))
@@ -33,8 +45,8 @@ def projection_changes(obj) -> list[str]:
     """How the projected take changed since Project Take (empty when it did not, when no state was recorded, or
     when the take is gone: then there is nothing to mix)."""
     recorded = schema.read_projection_state(obj)
-    coll = bpy.data.collections.get(str(obj.get(schema.PROJECTION_TAKE_KEY, "")))
-    if recorded is None or not schema.is_take(coll):
+    coll = projected_take(obj)
+    if recorded is None or coll is None:
         return []
     return validation.state_changes(recorded, take_state(coll))
 
@@ -43,7 +55,7 @@ def check_current(obj, what: str) -> None:
     """ModelError when the take projected onto ``obj`` changed since (``what`` names the refusing operator)."""
     changes = projection_changes(obj)
     if changes:
-        take = str(obj.get(schema.PROJECTION_TAKE_KEY, ""))
+        take = projected_take(obj).name
         raise ModelError(f"{what} refused: take '{take}' changed since it was projected onto '{obj.name}' "
                          f"({'; '.join(changes)}), so the stored projection no longer matches it. Project the take "
                          f"again (Project Take), then {what}")

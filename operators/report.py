@@ -17,7 +17,7 @@ from bpy.props import StringProperty
 from .. import schema
 from ..core import planning
 from ..core import report as core_report
-from . import blend_data, take_data
+from . import blend_data, provenance, take_data
 from . import curves as curves_ops
 from . import model as model_ops
 from .base import (
@@ -34,6 +34,9 @@ from .base import (
 DEFAULT_FOLDER = "//orthoface_report"
 def report_take(obj):
     """The take collection the report of model object ``obj`` is about: the projected one, else the fit one."""
+    coll = provenance.projected_take(obj)                # by id: a renamed take is still found
+    if coll is not None:
+        return coll
     name = str(obj.get(schema.PROJECTION_TAKE_KEY, "") or obj.get(schema.MODEL_TAKE_KEY, ""))
     coll = bpy.data.collections.get(name)
     if not schema.is_take(coll):

@@ -76,10 +76,14 @@ def test_refusals_change_nothing_and_write_nothing(scene, run_op, projected, tmp
     out = run_op(bpy.ops.orthoface.write_report, model="Nope", directory=str(tmp_path))
     assert not out.finished and "No object named 'Nope'" in out.messages("ERROR")[0]
     obj = bpy.data.objects["demo Model"]
-    bpy.data.collections["demo"].name = "renamed"
+    stored = {key: obj[key] for key in ("orthoface_projection_take", "orthoface_projection_take_id",
+                                        "orthoface_model_take")}
+    for key in stored:                                  # the take is gone (a renamed one is found by its id)
+        obj[key] = "gone"
     out = run_op(bpy.ops.orthoface.write_report, directory=str(tmp_path))
     assert not out.finished and "no take to report on" in out.messages("ERROR")[0]
-    bpy.data.collections["renamed"].name = "demo"
+    for key, value in stored.items():
+        obj[key] = value
     assert scene_state() == before
     assert not list(tmp_path.glob("report.*"))
     assert obj.name == "demo Model"

@@ -459,3 +459,19 @@ def test_fit_curves_refuses_a_nan_key_and_an_nla_push_down(projected, run_op, bl
     _push_down(obj)
     out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name)
     assert not out.finished and "NLA strip" in out.messages("ERROR")[0]
+
+
+def test_a_renamed_take_is_still_the_projected_one(projected, run_op, take_data, tmp_path):
+    """By its stored id: the bake copies its regions, Remove Head Motion after projecting is still refused, and the
+    report finds it."""
+    coll, obj = projected
+    coll.name = "renamed take"
+    out = run_op(bpy.ops.orthoface.bake_markers, model=obj.name, name="after rename")
+    assert out.finished, out
+    baked = take_data.take_markers(bpy.data.collections["after rename"])
+    assert any(marker.get("orthoface_region") for marker in baked)
+    assert run_op(bpy.ops.orthoface.stabilize_head, take=coll.name).finished
+    out = run_op(bpy.ops.orthoface.bake_markers, model=obj.name)
+    assert not out.finished and "take 'renamed take' changed since it was projected" in out.messages("ERROR")[0]
+    out = run_op(bpy.ops.orthoface.write_report, model=obj.name, directory=str(tmp_path / "report"))
+    assert out.finished, out
