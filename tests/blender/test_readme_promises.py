@@ -16,7 +16,8 @@ PROMISES = {
     "A backup is tagged with its model's stored id": [
         "test_trust.py::test_renaming_the_model_keeps_its_backups_and_restore_works",
         "test_trust.py::test_a_rebuild_keeps_the_model_id",
-        "test_trust.py::test_renaming_the_model_keeps_its_bound_face"],
+        "test_trust.py::test_renaming_the_model_keeps_its_bound_face",
+        "test_trust.py::test_a_renamed_take_is_still_the_projected_one"],
     "*Restore Weights Backup* (Output panel)": [
         "test_live.py::test_project_and_build_again_keep_a_backup_and_restore_brings_the_edits_back"],
     "A refused edit (of a locked region": [
@@ -24,7 +25,8 @@ PROMISES = {
         "test_live.py::test_live_refuses_an_edit_past_the_slider_limit_until_it_is_undone",
         "test_trust.py::test_one_nan_key_with_live_on_is_refused_naming_curve_and_frame_and_the_snapshot_stays_sound"],
     "Live mode never creates an action": [
-        "test_trust.py::test_nla_push_down_then_a_slider_drag_with_live_on_creates_no_action"],
+        "test_trust.py::test_nla_push_down_then_a_slider_drag_with_live_on_creates_no_action",
+        "test_trust.py::test_fit_curves_refuses_a_nan_key_and_an_nla_push_down"],
     "Every operator validates first": [
         "test_operator_walk.py::test_no_operator_gives_a_traceback",
         "test_io_ops.py::test_bad_input_reports_error_and_changes_nothing"],
