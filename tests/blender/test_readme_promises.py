@@ -25,8 +25,7 @@ PROMISES = {
         "test_live.py::test_live_refuses_an_edit_past_the_slider_limit_until_it_is_undone",
         "test_trust.py::test_one_nan_key_with_live_on_is_refused_naming_curve_and_frame_and_the_snapshot_stays_sound"],
     "Live mode never creates an action": [
-        "test_trust.py::test_nla_push_down_then_a_slider_drag_with_live_on_creates_no_action",
-        "test_trust.py::test_fit_curves_refuses_a_nan_key_and_an_nla_push_down"],
+        "test_trust.py::test_nla_push_down_then_a_slider_drag_with_live_on_creates_no_action"],
     "Every operator validates first": [
         "test_operator_walk.py::test_no_operator_gives_a_traceback",
         "test_io_ops.py::test_bad_input_reports_error_and_changes_nothing"],
@@ -59,6 +58,7 @@ PROMISES = {
         "test_trust.py::test_an_action_over_an_nla_strip_is_refused_by_bake",
         "test_trust.py::test_a_driver_on_a_weight_is_refused_by_bake",
         "test_trust.py::test_nla_push_down_then_propagate_names_the_nla_not_a_lock",
+        "test_trust.py::test_fit_curves_refuses_a_nan_key_and_an_nla_push_down",
         "test_trust_property.py::test_random_sequences_keep_locks_bake_playback_and_never_raise"],
     "A projection knows which state of its take": [
         "test_trust.py::test_remove_head_motion_after_project_take_refuses_the_bake_until_projected_again",
