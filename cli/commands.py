@@ -29,7 +29,7 @@ from ..core import edit_spec, planning
 from ..core import report as core_report
 from ..core.propagate import METHODS
 from ..operators import blend_data, playback
-from ..operators import curves as curves_ops
+from ..operators import control_curves as curves_ops
 from ..operators import model as model_ops
 from ..operators.base import OrthoFaceError, find_model_object
 from . import parser as cli_parser

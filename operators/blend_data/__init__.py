@@ -27,10 +27,13 @@ The package, one module per kind of data (import from the package: ``from . impo
 * :mod:`.keys`: one F-curve's keys and handles in bulk, sampling, the marker empties' location curves, and the
   incremental reads and writes of live mode;
 * :mod:`.shape_keys`: shape-key value curves, mesh and shape-key coordinates, key-block values and slider ranges;
-* :mod:`.id_properties`: arrays stored in ID properties (:mod:`core.codec`), and their in-place updates.
+* :mod:`.id_properties`: arrays stored in ID properties (:mod:`core.codec`), and their in-place updates;
+* :mod:`.key_memory` (used as ``blend_data.key_memory``): live mode's zero-copy comparison of a curve's keys in
+  Blender's memory (checked against RNA), and its key-by-key splice of a refitted span.
 """
 
 
+from . import key_memory
 from .actions import (
     LAYERED_ACTIONS,
     assign_action,
@@ -71,6 +74,7 @@ from .keys import (
     set_fcurve_handles,
     set_free_handles,
     set_key_values,
+    sort_keys,
     write_bezier_keys,
     write_fcurves,
     write_keys,
@@ -90,6 +94,7 @@ from .shape_keys import (
 )
 
 __all__ = [
+    "key_memory",
     "LAYERED_ACTIONS",
     "assign_action",
     "channelbag",
@@ -125,6 +130,7 @@ __all__ = [
     "set_fcurve_handles",
     "set_free_handles",
     "set_key_values",
+    "sort_keys",
     "write_bezier_keys",
     "write_fcurves",
     "write_keys",
