@@ -66,7 +66,8 @@ PROMISES = {
         "../core/test_validation.py::test_state_changes_name_each_change"],
     "A locked region never moves": [
         "test_live.py::test_live_edit_propagates_as_core_does_and_locked_regions_stay_bit_identical",
-        "test_live.py::test_button_propagates_like_core_and_keeps_edits_and_locks",
+        "test_propagation.py::test_button_propagates_like_core_and_keeps_edits_and_locks",
+        "test_propagation.py::test_button_refuses_an_edit_of_a_locked_region_and_changes_nothing",
         "test_trust.py::test_alt_d_duplicate_with_other_locks_refuses_live_edits_and_the_locked_forehead_stays",
         "test_trust.py::test_alt_d_duplicate_with_other_locks_refuses_the_propagate_button",
         "test_trust.py::test_alt_d_duplicate_with_the_same_locks_propagates_and_the_lock_holds",
