@@ -109,10 +109,9 @@ CONTEXTS = [
     ("unsaved file", _projected_names, None),
 ]
 
-# Owned by the faces helper (issue 23: Render Preview's unwritable path, Bind after a deleted shape key); listed
-# so the walk states them, removed when that fix lands.
-KNOWN = {("orthoface.render_preview", "unwritable path"), ("orthoface.render_preview", "unsaved file"),
-         ("orthoface.bind_face_mesh", "deleted shape key")}
+# Owned by the faces helper (issue 23: Render Preview's default path in an unsaved file, Bind after a deleted shape
+# key): listed so the walk states them; remove each when that fix lands.
+KNOWN = {("orthoface.render_preview", "unsaved file"), ("orthoface.bind_face_mesh", "deleted shape key")}
 
 
 @pytest.mark.parametrize(("context_name", "setup", "path"), CONTEXTS, ids=[c[0] for c in CONTEXTS])
