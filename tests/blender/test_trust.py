@@ -419,7 +419,7 @@ def test_renaming_the_model_keeps_its_bound_face(projected, run_op):
     _, obj = projected
     out = run_op(bpy.ops.orthoface.bind_face_mesh, model=obj.name)
     assert out.finished, out
-    preview = addon_module("operators.preview")
+    preview = addon_module("operators.bind")
     faces = preview.bound_faces(obj)
     assert len(faces) == 1
     obj.name = "Renamed Model"
