@@ -115,7 +115,9 @@ KNOWN: set = set()
 
 
 @pytest.mark.parametrize(("context_name", "setup", "path"), CONTEXTS, ids=[c[0] for c in CONTEXTS])
-def test_no_operator_gives_a_traceback(scene, addon, run_op, core, tmp_path, capfd, context_name, setup, path):
+def test_no_operator_gives_a_traceback(scene, addon, run_op, core, tmp_path, capfd, monkeypatch, context_name, setup,
+                                       path):
+    monkeypatch.chdir(tmp_path)        # whatever an unsaved file's relative defaults write lands here, not in the repo
     names = setup(run_op, core, tmp_path)
     if path == "UNWRITABLE":
         blocker = tmp_path / "a file"
