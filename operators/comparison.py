@@ -21,7 +21,7 @@ from .. import schema
 from ..core import comparison
 from ..core.edits import changed_values
 from ..core.model import component_region
-from . import blend_data, model_data
+from . import blend_data, model_data, playback, provenance
 from . import live as live_ops
 from .base import (
     ModelError,
@@ -40,8 +40,8 @@ VIEWPORT_ASPECT = 3.0
 
 
 def comparison_collection(model_obj):
-    coll = bpy.data.collections.get(f"{model_obj.name} Comparison")
-    return coll if coll is not None and coll.get(schema.COMPARISON_KEY) == model_obj.name else None
+    found = [coll for coll in bpy.data.collections if schema.refers_to(coll.get(schema.COMPARISON_KEY), model_obj)]
+    return found[0] if found else None
 
 
 _ORIGINAL_CACHE: dict = {}
@@ -63,7 +63,7 @@ def _projected_take_weights(model_obj, model, frames, fresh: bool) -> np.ndarray
 def _read_projected_take(model_obj, model, frames) -> np.ndarray:
     from .take_data import read_take_positions, take_markers
 
-    take = bpy.data.collections.get(str(model_obj.get(schema.PROJECTION_TAKE_KEY, "")))
+    take = provenance.projected_take(model_obj)      # by id: a renamed take is still the projected one
     if take is None or not schema.is_take(take):
         raise PreviewError(f"The take projected onto '{model_obj.name}' is gone; project a take again")
     markers = take_markers(take)
@@ -83,7 +83,7 @@ def comparison_values(model_obj, fresh: bool = True) -> tuple[np.ndarray, dict[s
         raise ModelError(f"Model '{model_obj.name}' has no projected take: run Project Take first")
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
     key = model_data.model_key(model_obj)
-    current_values = blend_data.read_shape_key_values(key, model.names, frames)
+    current_values = playback.played_values(model_obj, key, model.names, frames).values   # what the viewport plays
     current = model.values_to_weights(current_values)
     original = _projected_take_weights(model_obj, model, frames, fresh)
     # Edits not propagated yet, and those the animator made before each propagation (kept by operators/live.py).
@@ -100,7 +100,7 @@ def comparison_values(model_obj, fresh: bool = True) -> tuple[np.ndarray, dict[s
 def new_comparison_object(name, data, coll, panel, role, model_obj):
     obj = bpy.data.objects.new(name, data)
     coll.objects.link(obj)
-    obj[schema.COMPARISON_KEY] = model_obj.name
+    obj[schema.COMPARISON_KEY] = schema.model_ref(model_obj)
     obj[schema.COMPARISON_PANEL_KEY] = panel
     obj[schema.COMPARISON_ROLE_KEY] = role
     return obj
@@ -172,7 +172,7 @@ def build_comparison(context, model_obj, display: str):
     face = faces[0] if faces else None
     remove_comparison(model_obj)
     coll = bpy.data.collections.new(f"{model_obj.name} Comparison")
-    coll[schema.COMPARISON_KEY] = model_obj.name
+    coll[schema.COMPARISON_KEY] = schema.model_ref(model_obj)
     context.scene.collection.children.link(coll)
     lo, hi = _source_extent(face, model_obj)
     step = comparison.panel_frame(lo, hi, VIEWPORT_ASPECT)[0]

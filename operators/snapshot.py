@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import schema
 from ..core import live_edits, storage
-from . import blend_data, model_data
+from . import blend_data, model_data, playback
 from .base import ModelError
 
 # Entry added to the snapshot group while live mode caches it: whoever rewrites the snapshot drops it.
@@ -81,6 +81,8 @@ def build_state(obj, model, key) -> LiveState:
         else:
             sparse[k] = blend_data.read_key_shape(fcurve)
             current[:, k] = blend_data.sample_fcurve(fcurve, frames)
+    # A NaN/Inf never enters the snapshot (or a propagation): refused, naming the curve and the frame.
+    playback.check_finite(current, model.names, frames, what=f"Refused: the weights of '{obj.name}': ")
     # The stored snapshot is float64 weights; where it agrees with the curves within the tolerance, take the
     # curves' exact values, so the exact first pass of each update finds only real edits.
     agrees = ~live_edits.changed_values(snapshot, current)
