@@ -1,4 +1,7 @@
-"""The 52 ARKit blendshape names and the rules that match a character's shape-key names to them. No bpy.
+"""Retargeting: a character's own shape keys from marker takes, and ARKit weights back into marker takes. No bpy.
+
+**Names.** The 52 ARKit names (:data:`ARKIT_NAMES`, from ``core.sample_face``) and the rules that match a
+character's shape-key names to them.
 
 Three spellings of the same names are recognised, case-insensitively: ARKit's own (``jawOpen``,
 ``eyeBlinkLeft``), Live Link Face's (``JawOpen``, ``EyeBlinkLeft``) and the ICT-FaceKit style (``eyeBlink_L``);
@@ -9,6 +12,12 @@ Blender's ``.L`` / ``-L`` / `` L`` sides and ``_Left`` work too. A name is broug
 
 A user mapping (``{"character shape key": "ARKit name"}``, e.g. from a JSON file) overrides the rules for the
 names it lists; a value of ``null`` (``None``) leaves that shape key out.
+
+**Markers → weights** (:func:`solve_weights`): bounded least squares per frame with a ridge and a pull toward the
+previous frame, at the character's bound points (:func:`bound_points`: the markers' nearest surface points, once
+aligned). **Weights → markers** (:func:`virtual_markers`, :func:`weights_to_take`): the blendshape sum at chosen
+vertices, e.g. :data:`SAMPLE_FACE_MARKERS` (the 41 AnimFace marker places on the sample face), into a ``Take``
+with dropped frames as gaps and the recording's head rotation kept beside the markers, never baked in.
 """
 
 from __future__ import annotations
@@ -21,25 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-#: ARKit's 52 blendshapes (``ARFaceAnchor.BlendShapeLocation`` raw values), grouped as Apple lists them.
-ARKIT_NAMES = (
-    "eyeBlinkLeft", "eyeLookDownLeft", "eyeLookInLeft", "eyeLookOutLeft", "eyeLookUpLeft", "eyeSquintLeft",
-    "eyeWideLeft", "eyeBlinkRight", "eyeLookDownRight", "eyeLookInRight", "eyeLookOutRight", "eyeLookUpRight",
-    "eyeSquintRight", "eyeWideRight",
-    "jawForward", "jawLeft", "jawRight", "jawOpen",
-    "mouthClose", "mouthFunnel", "mouthPucker", "mouthLeft", "mouthRight", "mouthSmileLeft", "mouthSmileRight",
-    "mouthFrownLeft", "mouthFrownRight", "mouthDimpleLeft", "mouthDimpleRight", "mouthStretchLeft",
-    "mouthStretchRight", "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper",
-    "mouthPressLeft", "mouthPressRight", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthUpperUpLeft",
-    "mouthUpperUpRight",
-    "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight",
-    "cheekPuff", "cheekSquintLeft", "cheekSquintRight",
-    "noseSneerLeft", "noseSneerRight",
-    "tongueOut",
-)
+from .sample_face import ARKIT_NAMES, SPLIT_ARKIT_NAMES
 
-#: Unsided ARKit shapes that rigs often split into a left and a right shape key.
-SPLIT_NAMES = ("browInnerUp", "cheekPuff")
+#: Unsided ARKit shapes that rigs often split into a left and a right shape key (ICT does).
+SPLIT_NAMES = SPLIT_ARKIT_NAMES
 
 #: Shapes driven by the eyes (blink, gaze, squint, wide): markers around the eyes move too little and too
 #: ambiguously to solve them (measured: eyeWide sat near 1 through a jaw take), so they are off by default.
@@ -190,7 +184,7 @@ def map_shapes(shape_names: Iterable[str], mapping: Mapping[str, str | None] | N
 #: with 0.5 mm noise (``tests/core/test_retarget.py`` and ``bench/bench_retarget.py``), both relative to the mean
 #: squared marker motion of a shape (the diagonal of AᵀA), so they hold in any units and marker count.
 RIDGE = 0.01
-TEMPORAL = 0.05
+TEMPORAL = 0.03
 
 
 @dataclass
@@ -208,10 +202,12 @@ class WeightSolve:
 
 class _BoxQP:
     """min ½ wᵀHw − cᵀw over lo ≤ w ≤ hi for one fixed H and many c (block principal pivoting, Júdice & Pires
-    1994, with Murty's single pivot as the finite fallback). The inverse of H on each free set is cached: frames
-    in a take share a few free sets, so most frames cost two small matrix-vector products."""
+    1994, with Murty's single pivot as the finite fallback). The Cholesky factor of H on each free set is cached: frames
+    in a take often share a free set; a new one costs one small Cholesky factorisation."""
 
     def __init__(self, hessian, lower, upper, cache_size: int = 512):
+        from scipy.linalg import lapack
+        self._potrf, self._potrs = lapack.dpotrf, lapack.dpotrs
         self.hessian = hessian
         self.lower, self.upper = lower, upper
         self.cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
@@ -219,13 +215,16 @@ class _BoxQP:
         self.factorisations = 0
         self.tolerance = 1e-10 * float(np.mean(np.diag(hessian)))
 
-    def _inverse(self, free: np.ndarray):
+    def _factor(self, free: np.ndarray):
         key = free.tobytes()
         entry = self.cache.get(key)
         if entry is None:
             index = np.flatnonzero(free)
-            block = self.hessian[np.ix_(index, index)]
-            entry = (index, np.linalg.inv(block) if index.size else np.zeros((0, 0)))
+            # LAPACK's Cholesky directly: numpy's inv/solve cost 5-10x more at this size (K <= ~60).
+            factor, info = self._potrf(self.hessian[np.ix_(index, index)], lower=1, clean=0)
+            if info != 0:
+                raise np.linalg.LinAlgError("the normal matrix is not positive definite")
+            entry = (index, factor)
             if len(self.cache) >= self.cache_size:
                 self.cache.pop(next(iter(self.cache)))
             self.cache[key] = entry
@@ -239,9 +238,9 @@ class _BoxQP:
         best, budget = at_lower.size + 1, 3
         for pivot in range(max_pivots):
             w = np.where(at_lower, lo, np.where(at_upper, hi, 0.0))
-            index, inverse = self._inverse(~(at_lower | at_upper))
+            index, factor = self._factor(~(at_lower | at_upper))
             if index.size:
-                w[index] = inverse @ (c[index] - hessian[index] @ w)
+                w[index] = self._potrs(factor, c[index] - hessian[index] @ w, lower=1)[0]
             gradient = hessian @ w - c
             free = ~(at_lower | at_upper)
             to_lower = free & (w < lo - 1e-12)
@@ -269,10 +268,6 @@ class _BoxQP:
         return None, max_pivots
 
 
-def _scaled(value: float, hessian_scale: float) -> float:
-    return float(value) * hessian_scale
-
-
 def _bounds(value, k: int, what: str) -> np.ndarray:
     out = np.broadcast_to(np.asarray(value, dtype=np.float64), (k,)).copy()
     if not np.isfinite(out).all():
@@ -294,7 +289,7 @@ def solve_weights(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(),
 
     Solved frame by frame (the pull makes each frame depend on the last) by block principal pivoting warm-started
     from the previous frame's active bounds, on an H that is the same for every frame with the same markers
-    present, its inverses cached per free set. A frame that does not converge goes to scipy's ``lsq_linear``.
+    present, its Cholesky factors cached per free set. A frame that does not converge goes to scipy's ``lsq_linear``.
     """
     positions = np.asarray(positions, dtype=np.float64)
     targets = np.asarray(targets, dtype=np.float64)
@@ -400,4 +395,130 @@ def solve_weights_scipy(positions, targets, rest, *, lower=0.0, upper=1.0, exclu
             rhs = np.concatenate([b, (pull / root) * (np.zeros(index.size) if prev is None else prev)])
             prev = lsq_linear(stacked, rhs, bounds=(lo[index], hi[index]), method=method).x
         out[frame, index] = prev
+    return out
+
+
+# ==========================================================================================================
+# The character's side: bound points, virtual markers, takes from weights
+
+@dataclass
+class BoundPoints:
+    """Markers bound to a character mesh: ``rest`` (M, 3) their nearest surface points, ``deltas`` (K, M, 3) what
+    each shape key moves those points by, ``distance`` (M,) how far each marker was from the surface."""
+
+    rest: np.ndarray
+    deltas: np.ndarray
+    distance: np.ndarray
+    triangle: np.ndarray
+    barycentric: np.ndarray
+
+    def targets(self, rest=None) -> np.ndarray:
+        """(K, M, 3) where each shape puts the markers: ``rest`` (default: the surface points) plus its delta.
+        Pass the markers' own rest positions to solve displacements from the actor's neutral, not the mesh's."""
+        return (self.rest if rest is None else np.asarray(rest, dtype=np.float64)) + self.deltas
+
+
+def bound_points(vertices, triangles, deltas, markers, surface=None) -> BoundPoints:
+    """Bind ``markers`` (M, 3, already aligned into the mesh's space) to their nearest points on the mesh
+    (``vertices`` (N, 3), ``triangles`` (T, 3)); ``deltas`` (K, N, 3) the shape keys' offsets from the basis,
+    interpolated barycentrically at those points. ``surface``: a prebuilt ``core.deform.SurfaceIndex``."""
+    from .deform import SurfaceIndex
+    deltas = np.asarray(deltas, dtype=np.float64)
+    surface = surface or SurfaceIndex(vertices, triangles)
+    closest, triangle, barycentric, distance = surface.nearest(markers)
+    corners = surface.triangles[triangle]                                              # (M, 3)
+    if deltas.ndim != 3 or deltas.shape[1:] != surface.vertices.shape:
+        raise ValueError(f"deltas must be (shapes, {surface.vertices.shape[0]}, 3), got {deltas.shape}")
+    at_points = np.einsum("mc,kmcj->kmj", barycentric, deltas[:, corners, :])
+    return BoundPoints(closest, at_points, distance, triangle, barycentric)
+
+
+#: The 41 AnimFace markers placed on the sample face: (label, vertex, region). Nearest vertices of the first frame
+#: of the shared JawMoCap take once stabilised and aligned to the face (``core.deform.align_auto``: 2.4 mm RMS),
+#: so that a take made from ARKit weights has the layout, names and regions of a real capture.
+SAMPLE_FACE_MARKERS = (
+    ("ForeHead_M", 8488, "forehead"), ("ForeHead_L", 2716, "forehead"), ("ForeHead_R", 1292, "forehead"),
+    ("Leyebrow_M", 3249, "left_eyebrow"), ("Leyebrow_Inside", 4245, "left_eyebrow"),
+    ("Leyebrow_Outside", 3911, "left_eyebrow"), ("Eyebrow_Center", 2058, ""),
+    ("Reyebrow_M", 1695, "right_eyebrow"), ("Reyebrow_Inside", 2056, "right_eyebrow"),
+    ("Reyebrow_Outside", 1704, "right_eyebrow"), ("NoseTop", 4522, ""), ("NoseHead", 5316, ""),
+    ("NoseHead_L", 3355, ""), ("NoseHead_R", 1167, ""),
+    ("Leye_Up", 6565, "left_eye"), ("Leye_Down", 4341, "left_eye"), ("Leye_Inside", 4486, "left_eye"),
+    ("Leye_Outside", 3409, "left_eye"), ("Reye_Up", 6629, "right_eye"), ("Reye_Down", 1087, "right_eye"),
+    ("Reye_Inside", 4487, "right_eye"), ("Reye_Outside", 866, "right_eye"),
+    ("Lcheek_Up", 3869, "left_cheek"), ("Lcheek_Down", 2461, "left_cheek"), ("Lcheek_Outside", 2621, "left_cheek"),
+    ("Rcheek_up", 904, "right_cheek"), ("Rcheek_Down", 220, "right_cheek"), ("Rcheek_Outside", 1894, "right_cheek"),
+    ("Mouth_Up", 2641, "upper_lip"), ("Mouth_Down", 3124, "lower_lip"), ("Mouth_UpL1", 2380, "upper_lip"),
+    ("Mouth_Lend", 3618, "upper_lip"), ("Mouth_UpR1", 144, "upper_lip"), ("Mouth_Rend", 1465, "upper_lip"),
+    ("Mouth_DownL", 2447, "lower_lip"), ("Mouth_DownR", 397, "lower_lip"),
+    ("Chin", 969, "jaw"), ("Chin_R1", 1726, "jaw"), ("Chin_R2", 236, "jaw"), ("Chin_L1", 3883, "jaw"),
+    ("Chin_L2", 2484, "jaw"),
+)
+#: Head-stabilisation markers of that layout (skull-fixed: the bridge and the nose).
+SAMPLE_FACE_REFERENCE = ("Eyebrow_Center", "NoseTop", "NoseHead", "NoseHead_L", "NoseHead_R")
+
+
+def sample_face_layout() -> tuple[list[str], np.ndarray, dict[str, list[str]]]:
+    """(labels, vertex indices, region → labels) of :data:`SAMPLE_FACE_MARKERS`."""
+    labels = [label for label, _, _ in SAMPLE_FACE_MARKERS]
+    vertices = np.array([vertex for _, vertex, _ in SAMPLE_FACE_MARKERS])
+    regions: dict[str, list[str]] = {}
+    for label, _, region in SAMPLE_FACE_MARKERS:
+        if region:
+            regions.setdefault(region, []).append(label)
+    return labels, vertices, regions
+
+
+def virtual_markers(weights, vertices, deltas, vertex_indices) -> np.ndarray:
+    """(F, M, 3): the blendshape sum ``vertices + Σ wₖ deltasₖ`` at ``vertex_indices`` only (NaN weight rows give
+    NaN frames)."""
+    weights = np.asarray(weights, dtype=np.float64)
+    vertex_indices = np.asarray(vertex_indices)
+    at = np.asarray(deltas, dtype=np.float64)[:, vertex_indices, :]                   # (K, M, 3)
+    if weights.ndim != 2 or weights.shape[1] != at.shape[0]:
+        raise ValueError(f"weights must be (frames, {at.shape[0]}), got {weights.shape}")
+    return np.asarray(vertices, dtype=np.float64)[vertex_indices] + np.einsum("fk,kmj->fmj", weights, at)
+
+
+def weights_to_take(weights, vertices, deltas, vertex_indices, labels, rate: float, *, samples=None, head=None,
+                    first_frame: int = 1, source_path: str = ""):
+    """A marker ``Take`` from per-row shape weights (R, K): virtual markers at ``vertex_indices`` (mesh units =
+    the take's, metres for the sample face), one frame per sample. ``samples`` (R,) each row's sample index (default
+    0..R-1): the samples no row fills (dropped frames) become gaps, every marker missing. ``head`` (R, 3)
+    yaw/pitch/roll in radians is not applied to the markers: it goes into ``metadata["head_rotation"]`` (n, 3),
+    NaN on dropped frames, for the take's head empty."""
+    from .mocap import Take
+    weights = np.asarray(weights, dtype=np.float64)
+    rows = weights.shape[0]
+    samples = np.arange(rows) if samples is None else np.asarray(samples, dtype=np.int64)
+    if samples.shape != (rows,) or (rows and (samples[0] != 0 or (np.diff(samples) <= 0).any())):
+        raise ValueError("samples must increase from 0, one per weight row")
+    n = int(samples[-1]) + 1 if rows else 0
+    positions = np.full((n, len(labels), 3), np.nan)
+    positions[samples] = virtual_markers(weights, vertices, deltas, vertex_indices)
+    metadata = {"dropped_frames": n - rows}
+    if head is not None:
+        head = np.asarray(head, dtype=np.float64)
+        if head.shape != (rows, 3):
+            raise ValueError(f"head rotation must be ({rows}, 3) yaw/pitch/roll, got {head.shape}")
+        dense = np.full((n, 3), np.nan)
+        dense[samples] = head
+        metadata["head_rotation"] = dense
+    return Take(labels=list(labels), positions=positions, rate=rate, first_frame=first_frame, source_units="m",
+                source_path=source_path, metadata=metadata)
+
+
+def region_residuals(residual, labels, regions) -> dict[str, float]:
+    """RMS of per-marker residuals (F, M) over each region's markers and all frames (NaN ignored); regions with no
+    marker among ``labels`` are left out; ``"all"`` is every marker."""
+    residual = np.asarray(residual, dtype=np.float64)
+    index = {label: i for i, label in enumerate(labels)}
+    out = {}
+    for region, members in regions.items():
+        rows = [index[m] for m in members if m in index]
+        values = residual[:, rows]
+        if rows and np.isfinite(values).any():
+            out[region] = float(np.sqrt(np.nanmean(values ** 2)))
+    if np.isfinite(residual).any():
+        out["all"] = float(np.sqrt(np.nanmean(residual ** 2)))
     return out

@@ -1,0 +1,133 @@
+"""Retargeting: markers → a character's ARKit weights (``core.retarget.solve_weights``) against scipy.
+
+The problem: the shipped sample face (ICT-FaceKit, 51 ARKit shapes, eyes off as by default: 37 solved) at the 41
+AnimFace marker places (``core.retarget.SAMPLE_FACE_MARKERS``), driven by the shared Live Link recording's weights
+with 0.5 mm marker noise. 10k frames are the 180-frame recording played forward and back in turn (each pass with
+fresh noise). Rows: frames/s of our batched solve and of scipy's ``lsq_linear`` per frame on the same objective
+(``trf``, its default, and ``bvls``, its exact active-set method), with the weight and mesh errors of each against
+the recording's weights; then *Retarget* end to end (``bpy.ops.orthoface.retarget``, headless) on 10k frames.
+
+Helpers here are shared with ``tests/core/test_retarget.py`` (one source of the experiment).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from bench.common import ANIMFACE_REFERENCE, SHARED_DATA, Row, print_table
+
+LIVELINK_PATH = SHARED_DATA / "arkit_livelink" / "livelink_face_recording.csv"
+NOISE_MM = 0.5
+BENCH_FRAMES = 10_000
+
+
+def sample_face_problem():
+    """(face, mapping, rest (M, 3), deltas at the marker places (K, M, 3), per-vertex deltas (K, N, 3)) of the
+    sample face at :data:`core.retarget.SAMPLE_FACE_MARKERS` (vertices exactly: the virtual markers' places)."""
+    from core import retarget
+    from core.sample_face import load_sample_face
+    face = load_sample_face()
+    mapping = retarget.map_shapes(face.expression_names)
+    _, vertices, _ = retarget.sample_face_layout()
+    rest = face.vertices[vertices]
+    deltas = face.deltas[:, vertices, :]
+    return face, mapping, rest, deltas
+
+
+def livelink_markers(n_frames: int | None = None, seed: int = 0):
+    """(true weights (F, 51), noisy markers (F, M, 3)) from the shared recording; ``n_frames`` longer than the
+    recording plays it forward and back in turn."""
+    from core import livelink
+    face, mapping, rest, deltas = sample_face_problem()
+    recording = livelink.read(LIVELINK_PATH)
+    weights = mapping.character_weights(recording.weights)
+    if n_frames is not None:
+        passes = [weights if i % 2 == 0 else weights[::-1] for i in range(-(-n_frames // len(weights)))]
+        weights = np.concatenate(passes)[:n_frames]
+    rng = np.random.default_rng(seed)
+    clean = rest + np.einsum("fk,kmj->fmj", weights, deltas)
+    noisy = clean + rng.normal(0.0, NOISE_MM * 1e-3 / np.sqrt(3.0), clean.shape)
+    return weights, noisy
+
+
+def mesh_errors(face, true_weights, weights) -> tuple[float, float]:
+    """(RMS, 99th percentile) in mm over every vertex and frame of the mesh difference the weight error makes."""
+    flat = face.deltas.reshape(face.deltas.shape[0], -1)
+    difference = ((true_weights - weights) @ flat).reshape(len(weights), -1, 3)
+    distance = np.linalg.norm(difference, axis=2)
+    return float(np.sqrt((distance ** 2).mean()) * 1e3), float(np.percentile(distance, 99) * 1e3)
+
+
+def animface_to_sample_face(name: str, **solve_options):
+    """Solve the shared AnimFace take ``name`` for the sample face's weights: stabilised to the skull-fixed
+    markers, its first frame aligned to the face (``core.deform.align_auto``), displacements from that frame solved
+    at the markers' nearest surface points. Returns (take labels, aligned positions (F, M, 3), mapping, solve)."""
+    from core import axes, deform, mocap, retarget, stabilize
+    from core.sample_face import load_sample_face
+    face = load_sample_face()
+    take = mocap.read(SHARED_DATA / "animface" / name)
+    positions = axes.to_blender(take.positions, "Y")
+    positions = stabilize.remove_rigid_motion(positions, [take.labels.index(m) for m in ANIMFACE_REFERENCE],
+                                              diagnostics=False).positions
+    alignment = deform.align_auto(positions[0], face.vertices, face.triangles)
+    aligned = alignment.transform.apply(positions.reshape(-1, 3)).reshape(positions.shape)
+    bound = retarget.bound_points(face.vertices, face.triangles, face.deltas, aligned[0])
+    mapping = retarget.map_shapes(face.expression_names)
+    solve_options.setdefault("exclude", mapping.eye_indices())
+    solve = retarget.solve_weights(aligned, bound.targets(aligned[0]), aligned[0], **solve_options)
+    return take.labels, aligned, mapping, solve
+
+
+def main() -> None:
+    from core import retarget
+    if not LIVELINK_PATH.exists():
+        print(f"\n### Retargeting\n\nskipped: shared data not found at {LIVELINK_PATH}")
+        return
+    face, mapping, rest, deltas = sample_face_problem()
+    truth, markers = livelink_markers(BENCH_FRAMES)
+    eyes = mapping.eye_indices()
+    solved = [i for i in range(len(mapping)) if i not in eyes]
+    targets = rest + deltas
+    reference = truth.copy()
+    reference[:, eyes] = 0.0        # what the markers can say with the eyes off: the mesh error is measured on it
+
+    def errors(weights):
+        rms, p99 = mesh_errors(face, reference, weights)
+        return float(np.abs(weights - truth)[:, solved].mean()), rms, p99
+
+    start = time.perf_counter()
+    ours = retarget.solve_weights(markers, targets, rest, exclude=eyes)
+    ours_time = time.perf_counter() - start
+    scipy_frames = 1000                 # scipy per frame is slow: timed on the first 1000 frames
+    rows = []
+    ours_rate = len(markers) / ours_time
+    w_err, rms, p99 = errors(ours.weights)
+    rows.append(Row(f"solve, {len(markers)} frames, {len(solved)} shapes, 41 markers: frames/s", ours_rate,
+                    unit="frames/s", note=f"weight error {w_err:.4f}, mesh {rms:.3f} mm RMS / {p99:.2f} mm p99; "
+                                          f"{ours.factorisations} factorisations, {ours.fallbacks} fallbacks"))
+    for method in ("trf", "bvls"):
+        start = time.perf_counter()
+        theirs = retarget.solve_weights_scipy(markers[:scipy_frames], targets, rest, exclude=eyes, method=method)
+        rate = scipy_frames / (time.perf_counter() - start)
+        w_err_s, rms_s, p99_s = (float(np.abs(theirs - truth[:scipy_frames])[:, solved].mean()),
+                                 *mesh_errors(face, reference[:scipy_frames], theirs))
+        agree = float(np.abs(theirs - ours.weights[:scipy_frames]).max())
+        rows.append(Row(f"scipy lsq_linear ({method}) per frame: frames/s (ours ÷ scipy in ratio)", rate,
+                        baseline=None, unit="frames/s", ratio=ours_rate / rate,
+                        note=f"first {scipy_frames} frames: weight error {w_err_s:.4f} (ours "
+                             f"{np.abs(ours.weights - truth)[:scipy_frames][:, solved].mean():.4f}), mesh "
+                             f"{rms_s:.3f} mm RMS / {p99_s:.2f} mm p99; largest weight difference from ours "
+                             f"{agree:.1e}{'  OVER TARGET (< 3x)' if ours_rate / rate < 3 else ''}"))
+    rows.extend(_end_to_end())
+    print_table("Retargeting (markers → ARKit weights of the sample face)", rows)
+
+
+def _end_to_end() -> list[Row]:
+    """*Retarget* on a 10k-frame marker take made from the recording (headless Blender), or a note why not."""
+    return [Row("Retarget end to end, 10k frames", float("nan"), unit="s", note="not run yet")]
+
+
+if __name__ == "__main__":
+    main()
