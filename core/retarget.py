@@ -362,14 +362,23 @@ def solve_weights(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(),
     return WeightSolve(weights, residual, fallbacks, pivots, sum(p[0].factorisations for p in problems.values()))
 
 
+def _stacked(a, damping: float):
+    """[A; √damping·I]: the ridge and the pull as extra rows, for scipy's least squares."""
+    return np.vstack([a, np.sqrt(damping) * np.eye(a.shape[1])]) if damping > 0 else a
+
+
+def _stacked_rhs(b, damping: float, pull: float, prev) -> np.ndarray:
+    if damping <= 0:
+        return b
+    return np.concatenate([b, pull / np.sqrt(damping) * prev])
+
+
 def _scipy_frame(a, b, damping, pull, prev, lo, hi) -> np.ndarray:
-    """One frame by scipy's ``lsq_linear`` on the stacked system (the reference the benchmark compares with)."""
+    """One frame by scipy's ``lsq_linear`` on the stacked system (the fallback of :func:`solve_weights`)."""
     from scipy.optimize import lsq_linear
-    root = np.sqrt(damping)
     prev = np.zeros(a.shape[1]) if prev is None else prev
-    stacked = np.vstack([a, root * np.eye(a.shape[1])])
-    rhs = np.concatenate([b, (pull / root if root > 0 else 0.0) * prev])
-    return lsq_linear(stacked, rhs, bounds=(lo, hi), method="bvls").x
+    return lsq_linear(_stacked(a, damping), _stacked_rhs(b, damping, pull, prev), bounds=(lo, hi),
+                      method="bvls").x
 
 
 def solve_weights_scipy(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(), ridge: float = RIDGE,
@@ -386,13 +395,12 @@ def solve_weights_scipy(positions, targets, rest, *, lower=0.0, upper=1.0, exclu
     a = (targets[index] - rest).reshape(index.size, -1).T
     scale = float(np.mean((a ** 2).sum(0)))
     damping, pull = (ridge + temporal) * scale, temporal * scale
-    root = np.sqrt(damping)
-    stacked = np.vstack([a, root * np.eye(index.size)])
+    stacked = _stacked(a, damping)
     out = np.zeros((positions.shape[0], n_shapes))
     prev = None
     for frame, b in enumerate((positions - rest).reshape(positions.shape[0], -1)):
         for _ in range(2 if prev is None else 1):
-            rhs = np.concatenate([b, (pull / root) * (np.zeros(index.size) if prev is None else prev)])
+            rhs = _stacked_rhs(b, damping, pull, np.zeros(index.size) if prev is None else prev)
             prev = lsq_linear(stacked, rhs, bounds=(lo[index], hi[index]), method=method).x
         out[frame, index] = prev
     return out
