@@ -69,6 +69,15 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
                                    description="Whether live propagation is on (toggle it with the Live "
                                                "Propagation operator): edits of sliders or weight curves "
                                                "propagate as you make them, honouring the region locks")
+    character: StringProperty(name="Character", default="",
+                              description="Mesh object with ARKit shape keys that Retarget drives (Character box)")
+    character_mapping: StringProperty(name="Mapping", default="", subtype='FILE_PATH',
+                                      description='JSON {"shape key": "ARKit name"} for a character with its own '
+                                                  'shape-key names (empty: ARKit, Live Link and ICT-style names)')
+    character_eyes: BoolProperty(name="Include Eyes", default=False,
+                                 description="Retarget blink, gaze, squint and wide from markers too")
+    retarget_residual: StringProperty(name="Residual", default="",
+                                      description="The last retarget's marker residual per region (mm)")
 
 
 OrthoFaceSceneSettings.__annotations__.update(build_options())

@@ -90,6 +90,10 @@ EDITED_KEY = PREFIX + "weights_edited"
 BACKUP_OF_KEY = PREFIX + "backup_of"
 BACKUP_REASON_KEY = PREFIX + "backup_reason"
 BACKUP_TIME_KEY = PREFIX + "backup_time"
+# On a character retargeted onto (operators/retarget.py): the sample frames and a per-frame signature of the markers
+# it was solved from (so a new retarget rewrites only the frames that changed), and the settings (JSON) used.
+RETARGET_KEY = PREFIX + "retarget"
+RETARGET_SETTINGS_KEY = PREFIX + "retarget_settings"
 
 
 # ----------------------------------------------------------------------------------------------------------

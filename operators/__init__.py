@@ -23,6 +23,8 @@ MODULES = (
     "gapfill",
     "preview",
     "report",
+    "retarget",
+    "livelink",
 )
 
 

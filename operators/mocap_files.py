@@ -222,6 +222,19 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
         name="Reference Markers", default="",
         description="Comma-separated labels of rigid skull markers for stabilisation "
                     "(empty: guess from names: nose, bridge, forehead)")
+    # Live Link Face CSVs (operators/livelink.py)
+    character: StringProperty(name="Character", default="",
+                              description="Live Link CSV: key these weights on this mesh's ARKit shape keys "
+                                          "(empty: make a marker take through the sample face)")
+    character_mapping: StringProperty(name="Mapping", default="", subtype='FILE_PATH',
+                                      description='Live Link CSV: JSON {"shape key": "ARKit name"} for the '
+                                                  'character')
+    livelink_rate: FloatProperty(name="Live Link Rate", default=0.0, min=0.0, soft_max=240.0,
+                                 description="Live Link CSV: its frame rate in Hz (0: inferred from the "
+                                             "timecodes; 60 for a file without)")
+    rotate_character: BoolProperty(name="Rotate Character", default=False,
+                                   description="Live Link CSV onto a character: key the head's yaw, pitch and "
+                                               "roll on the character object")
 
     @classmethod
     def poll(cls, context):
@@ -242,6 +255,12 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
         row = layout.row()
         row.enabled = self.stabilize
         row.prop(self, "reference_markers")
+        box = layout.box()
+        box.label(text="Live Link Face CSV")
+        box.prop(self, "character")
+        box.prop(self, "character_mapping")
+        box.prop(self, "livelink_rate")
+        box.prop(self, "rotate_character")
 
     def _paths(self) -> list[str]:
         names = [f.name for f in self.files if f.name]
@@ -250,10 +269,24 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
         return [self.filepath]
 
     def run(self, context):
+        from ..core import livelink
+        from . import livelink as livelink_ops
+        paths = self._paths()
+        live = [path for path in paths if path.lower().endswith(".csv") and livelink.sniff(path)]
+        live_plans = [livelink_ops.plan_livelink(path, context.scene, character=self.character,
+                                                 mapping_path=self.character_mapping, rate=self.livelink_rate,
+                                                 set_scene_rate=self.set_scene_rate,
+                                                 rotate_character=self.rotate_character) for path in live]
         plans = [plan_import(path, context.scene, up_axis=self.up_axis, scale=self.scale,
                              set_scene_rate=self.set_scene_rate, stabilize_head=self.stabilize,
                              reference_markers=self.reference_markers)
-                 for path in self._paths()]
+                 for path in paths if path not in live]
+        for plan in live_plans:
+            self.report({'INFO'}, livelink_ops.apply_livelink(context, plan))
+        for warning in (w for plan in live_plans for w in plan.recording.warnings):
+            self.report({'WARNING'}, warning)
+        if not plans:
+            return {'FINISHED'}
         made = []
         for plan in plans:
             coll = build_take(context, plan)
