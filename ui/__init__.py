@@ -14,6 +14,7 @@ MODULES = (
     "curves",
     "gapfill",
     "preview",
+    "retarget",
 )
 
 

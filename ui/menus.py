@@ -9,14 +9,17 @@ from ..operators.mocap_files import (
 )
 
 MENU_LABEL = "Facial Mocap (.c3d/.trc/.csv)"
+LIVELINK_LABEL = "Live Link Face (.csv)"
 
 
 def menu_func_import(self, context):
     self.layout.operator(IMPORT_ANIM_OT_facial_mocap.bl_idname, text=MENU_LABEL)
+    self.layout.operator(IMPORT_ANIM_OT_facial_mocap.bl_idname, text=LIVELINK_LABEL).filter_glob = "*.csv"
 
 
 def menu_func_export(self, context):
     self.layout.operator(EXPORT_ANIM_OT_facial_mocap.bl_idname, text=MENU_LABEL)
+    self.layout.operator("export_anim.livelink_csv", text=LIVELINK_LABEL)
 
 
 class ORTHOFACE_FH_facial_mocap(bpy.types.FileHandler):

@@ -23,7 +23,8 @@ MENUS = ("TOPBAR_MT_file_import", "TOPBAR_MT_file_export")
 # Operators that change no data (nothing to undo); every other operator must declare UNDO.
 # Operators that change no data: export and the quality report write files; live propagation switches a mode
 # (its edits are the animator's, each undone with the edit that caused it).
-NO_UNDO = {"export_anim.facial_mocap", "orthoface.live_propagation", "orthoface.write_report"}
+NO_UNDO = {"export_anim.facial_mocap", "orthoface.live_propagation", "orthoface.write_report",
+           "export_anim.livelink_csv"}
 
 
 def addon_submodules(addon) -> list:
