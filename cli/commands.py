@@ -261,7 +261,7 @@ def cmd_run(args, results: list) -> None:
     take_file = _existing(args.take_file, "the take", cli_parser.TAKE_TYPES)
     out = Path(args.out)
     curves = not args.no_curves and operator_available("orthoface.fit_curves")
-    total = 7 if curves else 6
+    total = (7 if curves else 6) + bool(args.character)
     new_file()
     with Step(1, total, f"import {take_file.name}" + ("" if args.no_stabilize else " and remove head motion")):
         take = import_take(str(take_file), stabilize=not args.no_stabilize, up_axis=args.up_axis,
@@ -281,6 +281,10 @@ def cmd_run(args, results: list) -> None:
         step += 1
     elif not args.no_curves:
         progress("curve fit skipped: not available in this build")
+    if args.character:
+        with Step(step, total, f"retarget onto {args.character}"):
+            results.append(retarget(args, model))
+        step += 1
     with Step(step, total, "save"):
         blend = save(out / f"{take_file.stem}.blend")
     results.append(f"wrote {blend}")
@@ -458,6 +462,43 @@ def cmd_export(args, results: list) -> None:
     results.append(f"wrote {output}")
 
 
+def character_name(args) -> str:
+    """The character object's name in the open file: appended from ``--character-file``, or the sample face added
+    for ``--character sample`` when the file has no object of that name."""
+    name = args.character
+    if args.character_file:
+        file = _existing(args.character_file, "the character file", (".blend",))
+        with bpy.data.libraries.load(str(file.resolve()), link=False) as (source, target):
+            if name not in source.objects:
+                raise CommandError(f"{args.character_file} has no object named '{name}'")
+            target.objects = [name]
+        obj = target.objects[0]
+        bpy.context.scene.collection.objects.link(obj)
+        return obj.name
+    if name in bpy.data.objects:
+        return name
+    if name.lower() == "sample":
+        call("orthoface.add_sample_character", "add the sample character")
+        return bpy.context.scene.orthoface.character
+    raise CommandError(f"the file has no object named '{name}' (give --character-file, or --character sample)")
+
+
+def retarget(args, model: str = "") -> str:
+    """Retarget onto the character; returns the operator's summary."""
+    character = character_name(args)
+    call("orthoface.retarget", "retarget", model=model, character=character, mapping_path=args.mapping,
+         include_eyes=args.include_eyes, fit_curves=getattr(args, "fit_curves", False))
+    residual = bpy.context.scene.orthoface.retarget_residual
+    return f"retargeted onto {character}: {residual}" if residual else f"retargeted onto {character}"
+
+
+def cmd_retarget(args, results: list) -> None:
+    open_input(args)
+    with Step(0, 0, "retarget"):
+        results.append(retarget(args, args.model))
+    results.append(f"wrote {save(args.save)}")
+
+
 def cmd_render(args, results: list) -> None:
     if not operator_available("orthoface.render_preview"):
         raise CommandError("render is not available in this build of OrthoFace")
@@ -492,7 +533,7 @@ COMMANDS = {
     "run": cmd_run, "import": cmd_import, "stabilize": cmd_stabilize, "regions": cmd_regions,
     "fill-gaps": cmd_fill_gaps, "build": cmd_build,
     "project": cmd_project, "propagate": cmd_propagate, "fit-curves": cmd_fit_curves, "bake": cmd_bake,
-    "export": cmd_export, "render": cmd_render, "report": cmd_report,
+    "export": cmd_export, "render": cmd_render, "report": cmd_report, "retarget": cmd_retarget,
 }
 
 

@@ -59,6 +59,19 @@ def _curve_tolerance(sub, flag: str):
                      help="largest marker displacement, in mm, the curve fit may cost on any frame (default: 0.5)")
 
 
+def _character(sub, *, required: bool):
+    sub.add_argument("--character", required=required, default="", metavar="NAME",
+                     help="mesh object with ARKit shape keys to retarget onto; 'sample' adds the shipped sample "
+                          "face (ICT-FaceKit) when the file has no object of that name")
+    sub.add_argument("--character-file", default="", metavar="CHAR.blend",
+                     help="append the character object NAME from this .blend first")
+    sub.add_argument("--mapping", default="", metavar="JSON",
+                     help='{"shape key": "ARKit name"} for a character with its own names (default: ARKit, '
+                          "Live Link and ICT-style names)")
+    sub.add_argument("--include-eyes", action="store_true",
+                     help="solve blink, gaze, squint and wide from the markers too (default: off)")
+
+
 def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog, formatter_class=_Formatter,
@@ -86,6 +99,7 @@ def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:
     _curve_tolerance(run, "--curve-tolerance")
     _import_options(run)
     _build_options(run)
+    _character(run, required=False)
 
     imp = command("import", "import take files as animated marker empties")
     imp.add_argument("files", nargs="+", metavar="TAKE", help=".c3d, .trc or .csv take(s)")
@@ -173,6 +187,17 @@ def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:
     _take(export)
     export.add_argument("--restore-head-motion", action="store_true",
                         help="put the head motion back (a stabilised take)")
+
+    retarget = command("retarget", "key a character's ARKit shape keys from the take as it is now (edits included)",
+                       "Solve the model's take, edits and propagation included, for the character's own ARKit "
+                       "shape keys and key them (an existing shape-key action is kept as a backup); prints the "
+                       "marker residual per region in mm.")
+    _input(retarget)
+    _save(retarget)
+    _model(retarget)
+    _character(retarget, required=True)
+    retarget.add_argument("--fit-curves", action="store_true",
+                          help="key Catmull-Rom control keys instead of one key per frame")
 
     render = command("render", "render the comparison (original | edit only | edit + propagation) to PNG or video",
                      "Render the three-panel comparison with a camera framed on the face: a PNG for one frame; for a "

@@ -14,7 +14,7 @@ from bench.headless import REPO_ROOT, addon_module
 from testdata import animface_path
 
 SUBCOMMANDS = ("run", "import", "stabilize", "regions", "fill-gaps", "build", "project", "propagate", "fit-curves",
-               "bake", "export", "render", "report")
+               "bake", "export", "render", "report", "retarget")
 
 
 def python_cli(*args, timeout=600):

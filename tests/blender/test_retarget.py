@@ -206,3 +206,25 @@ def test_export_livelink_round_trips_the_character_weights(character, run_op, co
     np.testing.assert_allclose(back.weights[original.samples][:, index], original.weights[:, index], atol=1e-6)
     out = run_op(bpy.ops.export_anim.livelink_csv, filepath=str(tmp_path / "none.csv"), character="Nothing")
     assert not out.finished and not (tmp_path / "none.csv").exists()
+
+
+# ------------------------------------------------------------------------------------------------------- CLI
+
+def test_cli_run_with_a_character_then_retarget_again(scene, core, tmp_path, capfd):
+    take = core.mocap.read(animface_path("JawMoCap.c3d"))
+    take.positions = take.positions[:N_FRAMES]
+    path = tmp_path / "jaw.csv"
+    core.mocap.write(take, str(path))
+    cli = addon_module("cli.commands")
+    capfd.readouterr()
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "job"), "--no-curves", "--character", "sample"]) == 0
+    out = capfd.readouterr().out
+    assert "retargeted onto Sample Face (ICT-FaceKit): marker residual" in out
+    blend = tmp_path / "job" / "jaw.blend"
+    assert cli.main(["retarget", "--blend", str(blend), "--character", "Sample Face (ICT-FaceKit)",
+                     "--save", str(tmp_path / "again.blend")]) == 0
+    assert "retargeted onto" in capfd.readouterr().out
+    assert cli.main(["retarget", "--blend", str(blend), "--character", "Nobody", "--save",
+                     str(tmp_path / "x.blend")]) == 1
+    error = capfd.readouterr().err.strip().splitlines()[-1]
+    assert "no object named 'Nobody'" in error and not (tmp_path / "x.blend").exists()
