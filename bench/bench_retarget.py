@@ -125,8 +125,52 @@ def main() -> None:
 
 
 def _end_to_end() -> list[Row]:
-    """*Retarget* on a 10k-frame marker take made from the recording (headless Blender), or a note why not."""
-    return [Row("Retarget end to end, 10k frames", float("nan"), unit="s", note="not run yet")]
+    """*Retarget* in headless Blender on a 10k-frame marker take of the sample face's 41 markers (the recording
+    played forward and back, 0.5 mm noise), modelled and projected: the first retarget (every frame written),
+    then an edit of 41 frames propagated and a second retarget (only the changed frames rewritten)."""
+    import tempfile
+    from pathlib import Path
+
+    from bench.headless import addon_module, bpy, enable_addon
+    from core import mocap, retarget
+    enable_addon()
+    face, mapping, rest, deltas = sample_face_problem()
+    truth, markers = livelink_markers(BENCH_FRAMES, seed=1)
+    labels, _, regions = retarget.sample_face_layout()
+    take = mocap.Take(labels=labels, positions=markers, rate=60.0)
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "livelink10k.csv"
+        mocap.write(take, str(path))
+        bpy.ops.wm.read_homefile(use_empty=True)
+        bpy.ops.import_anim.facial_mocap(filepath=str(path), up_axis="Z")
+        coll = bpy.data.collections[path.stem]
+        bpy.ops.orthoface.auto_regions(take=coll.name)
+        bpy.ops.orthoface.build_model(take=coll.name)
+        model_obj = bpy.data.objects[f"{coll.name} Model"]
+        bpy.ops.orthoface.project_take(take=coll.name, model=model_obj.name)
+        bpy.ops.orthoface.add_sample_character()
+        character = bpy.context.scene.orthoface.character
+        start = time.perf_counter()
+        bpy.ops.orthoface.retarget(model=model_obj.name, character=character)
+        first = time.perf_counter() - start
+        residual = bpy.context.scene.orthoface.retarget_residual
+        rows.append(Row(f"Retarget end to end, {BENCH_FRAMES} frames, 51 shape keys (every frame written)", first,
+                        unit="s", note=f"{BENCH_FRAMES / first:.0f} frames/s; {residual}"))
+        blend_data = addon_module("operators.blend_data")
+        model = addon_module("operators.model").get_model(model_obj)
+        name = model.names[model.region_components["jaw"][0]]
+        fcurve = blend_data.find_fcurve(model_obj.data.shape_keys, blend_data.shape_key_data_path(name))
+        for point in list(fcurve.keyframe_points)[5000:5041]:
+            point.co = (point.co[0], point.co[1] + 1.0)
+        bpy.ops.orthoface.propagate_edits(model=model_obj.name)
+        start = time.perf_counter()
+        bpy.ops.orthoface.retarget(model=model_obj.name, character=character)
+        again = time.perf_counter() - start
+        rows.append(Row("Retarget again after a 41-frame edit (only the changed frames rewritten)", again,
+                        baseline=first, unit="s"))
+        bpy.ops.wm.read_homefile(use_empty=True)
+    return rows
 
 
 if __name__ == "__main__":
