@@ -228,3 +228,17 @@ def test_cli_run_with_a_character_then_retarget_again(scene, core, tmp_path, cap
                      str(tmp_path / "x.blend")]) == 1
     error = capfd.readouterr().err.strip().splitlines()[-1]
     assert "no object named 'Nobody'" in error and not (tmp_path / "x.blend").exists()
+
+
+def test_fit_curves_keys_few_control_keys_that_follow_the_solve(projected, character, run_op, blend_data):
+    assert run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name).finished
+    names = _arkit_names(character)
+    frames = np.arange(1, N_FRAMES + 1, dtype=float)
+    dense = _weights(character, blend_data, names, frames)
+    out = run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name, fit_curves=True)
+    assert out.finished, out
+    fitted = _weights(character, blend_data, names, frames)
+    fcurve = blend_data.find_fcurve(character.data.shape_keys, blend_data.shape_key_data_path("jawOpen"))
+    assert len(fcurve.keyframe_points) < N_FRAMES / 3
+    # Within 0.1 mm at every marker place: a weight error of at most a few hundredths where the shape moves.
+    assert np.abs(fitted[:, names.index("jawOpen")] - dense[:, names.index("jawOpen")]).max() < 0.05
