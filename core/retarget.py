@@ -516,6 +516,14 @@ def weights_to_take(weights, vertices, deltas, vertex_indices, labels, rate: flo
                 source_path=source_path, metadata=metadata)
 
 
+def marker_residuals(positions, targets, rest, weights) -> np.ndarray:
+    """(F, M) distance of each marker from where ``weights`` (F, K) put it (``rest + Σ wₖ (targetsₖ − rest)``);
+    NaN where the marker or a weight is missing."""
+    fitted = np.asarray(rest) + np.einsum("fk,kmj->fmj", np.asarray(weights, dtype=np.float64),
+                                          np.asarray(targets) - np.asarray(rest))
+    return np.linalg.norm(np.asarray(positions) - fitted, axis=2)
+
+
 def region_residuals(residual, labels, regions) -> dict[str, float]:
     """RMS of per-marker residuals (F, M) over each region's markers and all frames (NaN ignored); regions with no
     marker among ``labels`` are left out; ``"all"`` is every marker."""

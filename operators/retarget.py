@@ -175,23 +175,43 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     bound = retarget.bound_points(basis, triangles, deltas, aligned[rest_index])
     low, high = weight_bounds(obj, mapping.shapes)
     excluded = [] if include_eyes else mapping.eye_indices()
-    solve = retarget.solve_weights(aligned, bound.targets(aligned[rest_index]), aligned[rest_index],
-                                   lower=low, upper=high, exclude=excluded)
-    from .preview import _capture_mm
-    unit_mm = _capture_mm(model_obj, obj.matrix_world, alignment.transform.scale)
-    residual_mm = {region: value * unit_mm for region, value in
-                   retarget.region_residuals(solve.residual, labels, model.regions).items()}
+    targets, rest = bound.targets(aligned[rest_index]), aligned[rest_index]
     signature = _signature(positions)
     settings = json.dumps({"model": model_obj.name, "mapping": mapping_path, "eyes": include_eyes,
                            "rest": rest_index, "fit": fit_curves, "shapes": mapping.shapes})
-    rows = _changed_rows(obj, frames, signature, settings, mapping.shapes) if not fit_curves else None
-    return RetargetPlan(obj=obj, mapping=mapping, frames=frames, values=solve.weights, rows=rows,
+    rows = _changed_rows(obj, frames, signature, settings) if not fit_curves else None
+    options = {"lower": low, "upper": high, "exclude": excluded}
+    if rows is None:
+        values = retarget.solve_weights(aligned, targets, rest, **options).weights
+    else:
+        # Only the spans that changed, each pulled toward the character's curve on the frame before it.
+        values = blend_data.read_shape_key_values(obj.data.shape_keys, mapping.shapes, frames)
+        for start, stop in _spans(rows):
+            previous = values[start - 1] if start > 0 and np.isfinite(values[start - 1]).all() else None
+            values[start:stop] = retarget.solve_weights(aligned[start:stop], targets, rest, previous=previous,
+                                                        **options).weights
+    residual = retarget.marker_residuals(aligned, targets, rest, values)
+    from .preview import _capture_mm
+    unit_mm = _capture_mm(model_obj, obj.matrix_world, alignment.transform.scale)
+    residual_mm = {region: value * unit_mm for region, value in
+                   retarget.region_residuals(residual, labels, model.regions).items()}
+    return RetargetPlan(obj=obj, mapping=mapping, frames=frames, values=values, rows=rows,
                         residual_mm=residual_mm, excluded=[mapping.shapes[i] for i in excluded],
                         alignment=alignment, unit_mm=unit_mm, signature=signature, settings=settings,
                         fit_curves=fit_curves, metric=bound.deltas * unit_mm)
 
 
-def _changed_rows(obj, frames, signature, settings: str, shapes) -> np.ndarray | None:
+def _spans(rows: np.ndarray) -> list[tuple[int, int]]:
+    """Sorted row indices → [start, stop) runs of consecutive rows."""
+    if rows.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(rows) > 1)
+    starts = np.r_[rows[0], rows[breaks + 1]]
+    stops = np.r_[rows[breaks] + 1, rows[-1] + 1]
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def _changed_rows(obj, frames, signature, settings: str) -> np.ndarray | None:
     """Rows whose markers changed since the last retarget with the same settings, or None (rewrite all)."""
     if obj.get(schema.RETARGET_SETTINGS_KEY) != settings or backups.weights_action(obj) is None:
         return None
@@ -232,14 +252,9 @@ def write_weights(obj, names, frames, values, *, metric=None) -> None:
 
 def apply_plan(plan: RetargetPlan) -> str | None:
     """Write a plan; returns the name of the backup kept (None when there was no action)."""
-    obj, names = plan.obj, plan.mapping.shapes
-    values = plan.values
-    if plan.rows is not None:
-        if plan.rows.size == 0:
-            return None
-        current = blend_data.read_shape_key_values(obj.data.shape_keys, names, plan.frames)
-        current[plan.rows] = values[plan.rows]
-        values = current
+    obj, names, values = plan.obj, plan.mapping.shapes, plan.values
+    if plan.rows is not None and plan.rows.size == 0:
+        return None
     kept = backups.keep_backup(obj, "before Retarget")
     write_weights(obj, names, plan.frames, values, metric=plan.metric if plan.fit_curves else None)
     blend_data.store_arrays(obj, schema.RETARGET_KEY, {"frames": np.asarray(plan.frames, dtype=np.float64),

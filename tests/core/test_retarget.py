@@ -275,3 +275,12 @@ def test_bound_points_interpolate_the_shapes_at_the_nearest_surface_points():
     # (measured 1.45 mm at most, mostly on the lips, where neighbouring vertices move differently).
     np.testing.assert_allclose(bound.deltas, face.deltas[:, vertices], atol=1.5e-3)
     np.testing.assert_allclose(bound.targets(markers) - markers, bound.deltas)
+
+
+def test_marker_residuals_are_the_solves_own():
+    rng = np.random.default_rng(6)
+    rest, targets, positions = _random_problem(rng)
+    positions[2, 1] = np.nan
+    solve = solve_weights(positions, targets, rest)
+    residual = retarget.marker_residuals(positions, targets, rest, solve.weights)
+    np.testing.assert_allclose(residual, solve.residual, atol=1e-12)
