@@ -242,3 +242,13 @@ def test_fit_curves_keys_few_control_keys_that_follow_the_solve(projected, chara
     assert len(fcurve.keyframe_points) < N_FRAMES / 3
     # Within 0.1 mm at every marker place: a weight error of at most a few hundredths where the shape moves.
     assert np.abs(fitted[:, names.index("jawOpen")] - dense[:, names.index("jawOpen")]).max() < 0.05
+
+
+def test_include_eyes_solves_the_eye_shapes_too(projected, character, run_op, blend_data):
+    out = run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name, include_eyes=True)
+    assert out.finished, out
+    assert out.messages("INFO")[-1].endswith("left out: none")
+    names = _arkit_names(character)
+    weights = _weights(character, blend_data, names, np.arange(1, N_FRAMES + 1, dtype=float))
+    eyes = [i for i, n in enumerate(names) if n.startswith("eye")]
+    assert weights[:, eyes].max() > 0.01
