@@ -27,7 +27,7 @@ import json
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import schema
 from ..core import catmull_rom, deform, retarget
@@ -152,7 +152,10 @@ def _rest_frame(positions, rest_frame: int) -> int:
 
 
 def plan_retarget(context, model_name: str, character: str, mapping_path: str = "", include_eyes: bool = False,
-                  rest_frame: int = -1, fit_curves: bool = False) -> RetargetPlan:
+                  rest_frame: int = -1, fit_curves: bool = False, rest: str = 'TAKE') -> RetargetPlan:
+    """``rest``: ``'TAKE'``: the markers' rest is the take's rest sample (``rest_frame``, -1: the first complete
+    one), for an actor who starts neutral; ``'CHARACTER'``: the character's own neutral surface at the markers,
+    for a take made from this face (a Live Link import through the sample face) or one that never rests."""
     bake = model_ops.plan_bake(context, model_name, "")
     obj = character_object(character)
     mapping = character_mapping(obj, mapping_path)
@@ -175,22 +178,23 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     bound = retarget.bound_points(basis, triangles, deltas, aligned[rest_index])
     low, high = weight_bounds(obj, mapping.shapes)
     excluded = [] if include_eyes else mapping.eye_indices()
-    targets, rest = bound.targets(aligned[rest_index]), aligned[rest_index]
+    rest_points = aligned[rest_index] if rest == 'TAKE' else bound.rest
+    targets = bound.targets(rest_points)
     signature = _signature(positions)
     settings = json.dumps({"model": model_obj.name, "mapping": mapping_path, "eyes": include_eyes,
-                           "rest": rest_index, "fit": fit_curves, "shapes": mapping.shapes})
+                           "rest": [rest, rest_index], "fit": fit_curves, "shapes": mapping.shapes})
     rows = _changed_rows(obj, frames, signature, settings) if not fit_curves else None
     options = {"lower": low, "upper": high, "exclude": excluded}
     if rows is None:
-        values = retarget.solve_weights(aligned, targets, rest, **options).weights
+        values = retarget.solve_weights(aligned, targets, rest_points, **options).weights
     else:
         # Only the spans that changed, each pulled toward the character's curve on the frame before it.
         values = blend_data.read_shape_key_values(obj.data.shape_keys, mapping.shapes, frames)
         for start, stop in _spans(rows):
             previous = values[start - 1] if start > 0 and np.isfinite(values[start - 1]).all() else None
-            values[start:stop] = retarget.solve_weights(aligned[start:stop], targets, rest, previous=previous,
-                                                        **options).weights
-    residual = retarget.marker_residuals(aligned, targets, rest, values)
+            values[start:stop] = retarget.solve_weights(aligned[start:stop], targets, rest_points,
+                                                        previous=previous, **options).weights
+    residual = retarget.marker_residuals(aligned, targets, rest_points, values)
     from .preview import _capture_mm
     unit_mm = _capture_mm(model_obj, obj.matrix_world, alignment.transform.scale)
     residual_mm = {region: value * unit_mm for region, value in
@@ -288,6 +292,11 @@ class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator
                                            "them: off by default)")
     fit_curves: BoolProperty(name="Fit Curves", default=False,
                              description="Key Catmull-Rom control keys instead of one key per frame")
+    rest: EnumProperty(name="Rest", default='TAKE', items=(
+        ('TAKE', "Take", "The actor's neutral face is a sample of the take (Rest Sample)"),
+        ('CHARACTER', "Character", "The character's own neutral face: for a take made from this face (a Live Link "
+                                   "import through the sample face) or one that never rests")),
+        description="Which neutral face the markers' motion is measured from")
     rest_frame: IntProperty(name="Rest Sample", default=-1, min=-1,
                             description="Sample index of the actor's neutral face (-1: the first complete sample)")
 
@@ -297,7 +306,7 @@ class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator
 
     def run(self, context):
         plan = plan_retarget(context, self.model, self.character, self.mapping_path, self.include_eyes,
-                             self.rest_frame, self.fit_curves)
+                             self.rest_frame, self.fit_curves, self.rest)
         kept = apply_plan(plan)
         if kept:
             self.report({'INFO'}, backups.kept_message(kept))

@@ -252,3 +252,27 @@ def test_include_eyes_solves_the_eye_shapes_too(projected, character, run_op, bl
     weights = _weights(character, blend_data, names, np.arange(1, N_FRAMES + 1, dtype=float))
     eyes = [i for i, n in enumerate(names) if n.startswith("eye")]
     assert weights[:, eyes].max() > 0.01
+
+
+def test_the_whole_loop_on_a_livelink_take_gives_the_recording_back(scene, run_op, blend_data, core):
+    """CSV → sample face → 41-marker take → regions, model, projection → Retarget onto the sample face (its own
+    neutral as rest) → the recording's weights. Measured: jawOpen within 0.023 on average (max 0.057); dropped
+    frames (gaps) get no key."""
+    path = _livelink()
+    assert run_op(bpy.ops.import_anim.facial_mocap, filepath=str(path)).finished
+    coll = bpy.data.collections[path.stem]
+    assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
+    model_obj = bpy.data.objects[f"{coll.name} Model"]
+    assert run_op(bpy.ops.orthoface.project_take, take=coll.name, model=model_obj.name).finished
+    assert run_op(bpy.ops.orthoface.add_sample_character).finished
+    character = bpy.context.scene.orthoface.character
+    out = run_op(bpy.ops.orthoface.retarget, model=model_obj.name, character=character, rest='CHARACTER')
+    assert out.finished, "\n".join(m for _, m in out.reports)
+    recording = core.livelink.read(path)
+    fcurve = blend_data.find_fcurve(bpy.data.objects[character].data.shape_keys,
+                                    blend_data.shape_key_data_path("jawOpen"))
+    key_frames, values = blend_data.read_fcurve_keys(fcurve)
+    np.testing.assert_array_equal(key_frames, 1 + recording.samples)              # no key in a gap
+    truth = recording.weights[:, core.retarget.ARKIT_NAMES.index("jawOpen")]
+    error = np.abs(values - truth)
+    assert error.mean() < 0.04 and error.max() < 0.12
