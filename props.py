@@ -76,6 +76,11 @@ class OrthoFaceSceneSettings(bpy.types.PropertyGroup):
                                                   'shape-key names (empty: ARKit, Live Link and ICT-style names)')
     character_eyes: BoolProperty(name="Include Eyes", default=False,
                                  description="Retarget blink, gaze, squint and wide from markers too")
+    character_rest: EnumProperty(name="Rest", default='TAKE', items=(
+        ('TAKE', "Take", "The actor's neutral face is the take's first complete sample"),
+        ('CHARACTER', "Character", "The character's own neutral face (a take made from this face, e.g. a Live "
+                                   "Link import through the sample face)")),
+        description="Which neutral face Retarget measures the markers' motion from")
     retarget_residual: StringProperty(name="Residual", default="",
                                       description="The last retarget's marker residual per region (mm)")
 

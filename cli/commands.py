@@ -487,7 +487,7 @@ def retarget(args, model: str = "") -> str:
     """Retarget onto the character; returns the operator's summary."""
     character = character_name(args)
     call("orthoface.retarget", "retarget", model=model, character=character, mapping_path=args.mapping,
-         include_eyes=args.include_eyes, fit_curves=getattr(args, "fit_curves", False))
+         include_eyes=args.include_eyes, fit_curves=getattr(args, "fit_curves", False), rest=args.rest.upper())
     residual = bpy.context.scene.orthoface.retarget_residual
     return f"retargeted onto {character}: {residual}" if residual else f"retargeted onto {character}"
 

@@ -70,6 +70,9 @@ def _character(sub, *, required: bool):
                           "Live Link and ICT-style names)")
     sub.add_argument("--include-eyes", action="store_true",
                      help="solve blink, gaze, squint and wide from the markers too (default: off)")
+    sub.add_argument("--rest", choices=("take", "character"), default="take",
+                     help="measure the markers' motion from the take's first complete sample (default) or from "
+                          "the character's own neutral face (a take made from it, e.g. a Live Link import)")
 
 
 def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:

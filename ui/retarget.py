@@ -23,7 +23,9 @@ class VIEW3D_PT_orthoface_character(_OrthoFacePanel, bpy.types.Panel):
         box = layout.box()
         box.prop_search(settings, "character", bpy.data, "objects", icon='OUTLINER_OB_MESH')
         box.prop(settings, "character_mapping")
-        box.prop(settings, "character_eyes")
+        row = box.row()
+        row.prop(settings, "character_eyes")
+        row.prop(settings, "character_rest", text="")
         model_obj = base.active_model_object(context)
         row = box.row()
         row.enabled = model_obj is not None and bool(settings.character)
@@ -31,6 +33,7 @@ class VIEW3D_PT_orthoface_character(_OrthoFacePanel, bpy.types.Panel):
         op.model = model_obj.name if model_obj is not None else ""
         op.character, op.mapping_path, op.include_eyes = (settings.character, settings.character_mapping,
                                                           settings.character_eyes)
+        op.rest = settings.character_rest
         if model_obj is None:
             box.label(text="Build a model and project a take first", icon='INFO')
         if settings.retarget_residual:
