@@ -426,6 +426,21 @@ class BoundPoints:
         return (self.rest if rest is None else np.asarray(rest, dtype=np.float64)) + self.deltas
 
 
+def skin_triangles(triangles, n_vertices: int) -> np.ndarray:
+    """Indices of the triangles in the mesh's largest connected part: the skin of a head that also holds eyeballs,
+    teeth or a mouth cavity (markers must bind to the skin, never to an eyeball behind the lid)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    triangles = np.asarray(triangles, dtype=np.int64)
+    rows = np.concatenate([triangles[:, 0], triangles[:, 1], triangles[:, 2]])
+    cols = np.concatenate([triangles[:, 1], triangles[:, 2], triangles[:, 0]])
+    graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, n_vertices))
+    _, label = connected_components(graph, directed=False)
+    part = label[triangles[:, 0]]
+    sizes = np.bincount(label[np.unique(triangles)], minlength=label.max() + 1)
+    return np.flatnonzero(part == int(np.argmax(sizes)))
+
+
 def bound_points(vertices, triangles, deltas, markers, surface=None) -> BoundPoints:
     """Bind ``markers`` (M, 3, already aligned into the mesh's space) to their nearest points on the mesh
     (``vertices`` (N, 3), ``triangles`` (T, 3)); ``deltas`` (K, N, 3) the shape keys' offsets from the basis,

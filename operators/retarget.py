@@ -170,6 +170,7 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     triangles = mesh_triangles(obj.data)
     if triangles.size == 0:
         raise RetargetError(f"Character '{obj.name}' has no faces to bind the markers to")
+    triangles = triangles[retarget.skin_triangles(triangles, len(basis))]
     try:
         alignment = deform.align_auto(local[rest_index], basis, triangles)
     except ValueError as error:

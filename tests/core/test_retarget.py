@@ -284,3 +284,12 @@ def test_marker_residuals_are_the_solves_own():
     solve = solve_weights(positions, targets, rest)
     residual = retarget.marker_residuals(positions, targets, rest, solve.weights)
     np.testing.assert_allclose(residual, solve.residual, atol=1e-12)
+
+
+def test_skin_triangles_are_the_largest_part():
+    face = load_sample_face()
+    n = len(face.vertices)
+    eye = np.array([[n, n + 1, n + 2], [n + 1, n + 2, n + 3]])          # a small separate part
+    triangles = np.vstack([face.triangles, eye])
+    skin = retarget.skin_triangles(triangles, n + 4)
+    np.testing.assert_array_equal(skin, np.arange(len(face.triangles)))
