@@ -285,7 +285,8 @@ def solve_weights(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(),
         ‖Σ wₖ (targetsₖ − rest) − (positions − rest)‖² + ridge·s‖w‖² + temporal·s‖w − w_previous‖²
 
     with s the mean squared marker motion of one shape (so both terms are unit-free). Shapes in ``exclude``
-    (indices) stay 0. The first frame's pull is toward ``previous`` (K,) if given, else toward its own solve.
+    (indices) stay 0, and a shape whose bounds are equal stays at them (its motion taken off the markers'). The
+    first frame's pull is toward ``previous`` (K,) if given, else toward its own solve.
 
     Solved frame by frame (the pull makes each frame depend on the last) by block principal pivoting warm-started
     from the previous frame's active bounds, on an H that is the same for every frame with the same markers
@@ -309,7 +310,7 @@ def solve_weights(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(),
     lo, hi = _bounds(lower, n_shapes, "lower"), _bounds(upper, n_shapes, "upper")
     if (lo > hi).any():
         raise ValueError("each lower bound must be <= its upper bound")
-    active = np.ones(n_shapes, dtype=bool)
+    active = lo < hi                        # a shape whose bounds meet is held there, not solved
     active[list(exclude)] = False
     solve_index = np.flatnonzero(active)
     weights = np.full((n_frames, n_shapes), np.nan)
@@ -317,7 +318,9 @@ def solve_weights(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(),
     if n_frames == 0:
         return WeightSolve(weights, residual)
     deltas = (targets[solve_index] - rest).reshape(solve_index.size, -1).T            # (3M, K')
-    motion = positions - rest
+    held = np.flatnonzero(~active & (lo == hi) & (lo != 0))
+    held = np.setdiff1d(held, np.asarray(list(exclude), dtype=np.int64))
+    motion = positions - rest - np.einsum("k,kmj->mj", lo[held], targets[held] - rest)
     present = np.isfinite(positions).all(axis=2)                                      # (F, M)
     lo_s, hi_s = lo[solve_index], hi[solve_index]
     scale = float(np.mean((deltas ** 2).sum(0))) if solve_index.size else 1.0
@@ -358,6 +361,7 @@ def solve_weights(positions, targets, rest, *, lower=0.0, upper=1.0, exclude=(),
         fitted = (a @ w - b).reshape(-1, 3)
         residual[frame, mask] = np.linalg.norm(fitted, axis=1)
     weights[:, ~active] = 0.0
+    weights[:, held] = lo[held]
     weights[~present.any(axis=1)] = np.nan
     return WeightSolve(weights, residual, fallbacks, pivots, sum(p[0].factorisations for p in problems.values()))
 

@@ -293,3 +293,18 @@ def test_skin_triangles_are_the_largest_part():
     triangles = np.vstack([face.triangles, eye])
     skin = retarget.skin_triangles(triangles, n + 4)
     np.testing.assert_array_equal(skin, np.arange(len(face.triangles)))
+
+
+def test_a_shape_whose_bounds_meet_is_held_there():
+    rng = np.random.default_rng(7)
+    rest, targets, positions = _random_problem(rng, n_shapes=5)
+    lower, upper = np.zeros(5), np.ones(5)
+    lower[2] = upper[2] = 0.4
+    ours = solve_weights(positions, targets, rest, lower=lower, upper=upper)
+    assert (ours.weights[:, 2] == 0.4).all() and ours.fallbacks == 0
+    # The same as solving the other four with shape 2's motion at 0.4 taken off the markers.
+    others = [0, 1, 3, 4]
+    moved = positions - 0.4 * (targets[2] - rest)
+    alone = solve_weights(moved, targets[others], rest)
+    np.testing.assert_allclose(ours.weights[:, others], alone.weights, atol=1e-9)
+    np.testing.assert_allclose(ours.residual, alone.residual, atol=1e-12)
