@@ -131,7 +131,7 @@ def _end_to_end() -> list[Row]:
     import tempfile
     from pathlib import Path
 
-    from bench.headless import addon_module, bpy, enable_addon
+    from cli.headless import addon_module, bpy, enable_addon
     from core import mocap, retarget
     enable_addon()
     face, mapping, rest, deltas = sample_face_problem()
@@ -158,7 +158,7 @@ def _end_to_end() -> list[Row]:
         rows.append(Row(f"Retarget end to end, {BENCH_FRAMES} frames, 51 shape keys (every frame written)", first,
                         unit="s", note=f"{BENCH_FRAMES / first:.0f} frames/s; {residual}"))
         blend_data = addon_module("operators.blend_data")
-        model = addon_module("operators.model").get_model(model_obj)
+        model = addon_module("operators.model_data").get_model(model_obj)
         name = model.names[model.region_components["jaw"][0]]
         fcurve = blend_data.find_fcurve(model_obj.data.shape_keys, blend_data.shape_key_data_path(name))
         for point in list(fcurve.keyframe_points)[5000:5041]:

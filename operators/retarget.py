@@ -1,7 +1,7 @@
 """Retarget: drive a character's own ARKit shape keys from the edited take.
 
 **Retarget** (``orthoface.retarget``). The take as it is now (the model's curves, edits and propagation included:
-what *Bake Markers* would make, ``operators.model.plan_bake``) is brought into the character mesh's local space
+what *Bake Markers* would make, ``operators.bake.plan_bake``) is brought into the character mesh's local space
 through both objects' world matrices and aligned to its surface like *Bind Face Mesh* aligns a face (the rest
 frame's markers onto the surface, ``core.deform.align_auto``). The markers' nearest surface points are bound,
 each shape key's offset from its relative key is read there, and the weights are solved per frame
@@ -33,7 +33,7 @@ from .. import schema
 from ..core import catmull_rom, deform, retarget
 from ..core.sample_face import ATTRIBUTION, load_sample_face
 from . import backups, blend_data
-from . import model as model_ops
+from . import bake as bake_ops
 from .base import ModelProperty, OrthoFaceError, OrthoFaceOperator, object_mode_poll, projected_model_poll
 
 SAMPLE_CHARACTER_NAME = "Sample Face (ICT-FaceKit)"
@@ -156,7 +156,7 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     """``rest``: ``'TAKE'``: the markers' rest is the take's rest sample (``rest_frame``, -1: the first complete
     one), for an actor who starts neutral; ``'CHARACTER'``: the character's own neutral surface at the markers,
     for a take made from this face (a Live Link import through the sample face) or one that never rests."""
-    bake = model_ops.plan_bake(context, model_name, "")
+    bake = bake_ops.plan_bake(context, model_name, "")
     obj = character_object(character)
     mapping = character_mapping(obj, mapping_path)
     model_obj, model = bake.obj, bake.model

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import scene_state
 
-from bench.headless import addon_module
+from cli.headless import addon_module
 from testdata import SHARED_DATA, animface_path
 
 N_FRAMES = 240
@@ -68,7 +68,7 @@ def test_retarget_drives_the_sample_face_from_the_jaw_take(projected, character,
 
 def test_an_edit_with_propagation_then_retarget_changes_only_the_edited_span(projected, character, run_op,
                                                                                blend_data):
-    model = addon_module("operators.model").get_model(projected)
+    model = addon_module("operators.model_data").get_model(projected)
     assert run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name).finished
     names = _arkit_names(character)
     frames = np.arange(1, N_FRAMES + 1, dtype=float)
