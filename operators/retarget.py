@@ -171,20 +171,26 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     if triangles.size == 0:
         raise RetargetError(f"Character '{obj.name}' has no faces to bind the markers to")
     triangles = triangles[retarget.skin_triangles(triangles, len(basis))]
-    try:
-        alignment = deform.align_auto(local[rest_index], basis, triangles)
-    except ValueError as error:
-        raise RetargetError(f"Cannot align the markers to '{obj.name}': {error}") from error
+    signature = _signature(positions)
+    settings = json.dumps({"model": model_obj.name, "mapping": mapping_path, "eyes": include_eyes,
+                           "rest": [rest, rest_index], "fit": fit_curves, "shapes": mapping.shapes})
+    stored = None if fit_curves else _last_retarget(obj, frames, settings)
+    if stored is not None and abs(stored["signature"][rest_index] - signature[rest_index]) <= SIGNATURE_TOLERANCE:
+        # The rest sample is as it was: the same alignment (it depends on nothing else), and only changed rows.
+        alignment = _alignment_from_matrix(stored["alignment"])
+        rows = np.flatnonzero(np.abs(stored["signature"] - signature) > SIGNATURE_TOLERANCE)
+    else:
+        rows = None
+        try:
+            alignment = deform.align_auto(local[rest_index], basis, triangles)
+        except ValueError as error:
+            raise RetargetError(f"Cannot align the markers to '{obj.name}': {error}") from error
     aligned = alignment.transform.apply(local.reshape(-1, 3)).reshape(local.shape)
     bound = retarget.bound_points(basis, triangles, deltas, aligned[rest_index])
     low, high = weight_bounds(obj, mapping.shapes)
     excluded = [] if include_eyes else mapping.eye_indices()
     rest_points = aligned[rest_index] if rest == 'TAKE' else bound.rest
     targets = bound.targets(rest_points)
-    signature = _signature(positions)
-    settings = json.dumps({"model": model_obj.name, "mapping": mapping_path, "eyes": include_eyes,
-                           "rest": [rest, rest_index], "fit": fit_curves, "shapes": mapping.shapes})
-    rows = _changed_rows(obj, frames, signature, settings) if not fit_curves else None
     options = {"lower": low, "upper": high, "exclude": excluded}
     if rows is None:
         values = retarget.solve_weights(aligned, targets, rest_points, **options).weights
@@ -216,18 +222,28 @@ def _spans(rows: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
 
 
-def _changed_rows(obj, frames, signature, settings: str) -> np.ndarray | None:
-    """Rows whose markers changed since the last retarget with the same settings, or None (rewrite all)."""
+def _last_retarget(obj, frames, settings: str) -> dict | None:
+    """What the last retarget onto ``obj`` stored (frames, per-frame signature, alignment), if it used the same
+    settings on the same frames and its curves are still there; else None (rewrite everything)."""
     if obj.get(schema.RETARGET_SETTINGS_KEY) != settings or backups.weights_action(obj) is None:
         return None
     try:
         stored = blend_data.load_arrays(obj, schema.RETARGET_KEY)
     except ValueError:
         return None
-    if stored is None or stored.get("frames") is None or stored["frames"].shape != frames.shape \
-            or not np.allclose(stored["frames"], frames):
+    if stored is None or any(stored.get(name) is None for name in ("frames", "signature", "alignment")):
         return None
-    return np.flatnonzero(np.abs(stored["signature"] - signature) > SIGNATURE_TOLERANCE)
+    if stored["frames"].shape != frames.shape or not np.allclose(stored["frames"], frames) \
+            or stored["signature"].shape != frames.shape or stored["alignment"].shape != (4, 4):
+        return None
+    return stored
+
+
+def _alignment_from_matrix(matrix) -> deform.Alignment:
+    matrix = np.asarray(matrix, dtype=np.float64)
+    scale = float(np.cbrt(np.linalg.det(matrix[:3, :3])))
+    return deform.Alignment(deform.Similarity(scale, matrix[:3, :3] / scale, matrix[:3, 3].copy()), 0.0, 0.0,
+                            "as last time")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -263,7 +279,8 @@ def apply_plan(plan: RetargetPlan) -> str | None:
     kept = backups.keep_backup(obj, "before Retarget")
     write_weights(obj, names, plan.frames, values, metric=plan.metric if plan.fit_curves else None)
     blend_data.store_arrays(obj, schema.RETARGET_KEY, {"frames": np.asarray(plan.frames, dtype=np.float64),
-                                                       "signature": plan.signature})
+                                                       "signature": plan.signature,
+                                                       "alignment": plan.alignment.transform.matrix()})
     obj[schema.RETARGET_SETTINGS_KEY] = plan.settings
     return kept
 

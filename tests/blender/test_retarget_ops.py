@@ -90,6 +90,9 @@ def test_an_edit_with_propagation_then_retarget_changes_only_the_edited_span(pro
     assert "Kept the previous weight curves" in " ".join(out.messages("INFO"))
     backups = [a for a in bpy.data.actions if a.get("orthoface_backup_of") == character.name]
     assert len(backups) == 1                     # the first retarget found no action to keep
+    again = run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name)
+    assert again.finished and "0 of 240 frames written" in again.messages("INFO")[-1], again
+    np.testing.assert_array_equal(_weights(character, blend_data, names, frames), after)
 
 
 def test_a_json_mapping_retargets_a_character_with_its_own_names(projected, character, run_op, blend_data,
