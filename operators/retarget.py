@@ -173,7 +173,9 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     triangles = triangles[retarget.skin_triangles(triangles, len(basis))]
     signature = _signature(positions)
     settings = json.dumps({"model": model_obj.name, "mapping": mapping_path, "eyes": include_eyes,
-                           "rest": [rest, rest_index], "fit": fit_curves, "shapes": mapping.shapes})
+                           "rest": [rest, rest_index], "fit": fit_curves, "shapes": mapping.shapes,
+                           # a moved character or another mesh: align again, rewrite everything
+                           "mesh": [len(basis), np.round(to_mesh, 9).ravel().tolist()]})
     stored = None if fit_curves else _last_retarget(obj, frames, settings)
     if stored is not None and abs(stored["signature"][rest_index] - signature[rest_index]) <= SIGNATURE_TOLERANCE:
         # The rest sample is as it was: the same alignment (it depends on nothing else), and only changed rows.
