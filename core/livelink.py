@@ -133,8 +133,11 @@ def read(path, rate: float | None = None) -> LiveLinkTake:
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as error:
         raise _error(path, f"cannot read the file ({getattr(error, 'strerror', None) or error})") from None
-    rows = [(number, row) for number, row in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
-            if any(cell.strip() for cell in row)]
+    try:
+        rows = [(number, row) for number, row in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
+                if any(cell.strip() for cell in row)]
+    except csv.Error as error:
+        raise _error(path, f"not a readable CSV ({error})") from None
     if not rows:
         raise _error(path, "the file is empty")
     header_line, header = rows[0]

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from bench.bench_retarget import LIVELINK_PATH
 from core import livelink
@@ -149,3 +151,22 @@ def test_frame_numbers_that_go_backwards_or_repeat_are_refused(tmp_path):
     assert take.dropped == 1 and "HeadYaw" in take.warnings[0] and (take.head == 0).all()
     with pytest.raises(LiveLinkFormatError, match="rate override must be a positive"):
         livelink.read(path, rate=0)
+
+
+@given(data=st.data())
+def test_any_damaged_csv_is_read_or_refused_with_a_format_error(tmp_path_factory, data):
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = _app_csv(folder / "a.csv", n=4)
+    text = path.read_text()
+    for _ in range(data.draw(st.integers(1, 4))):
+        at = data.draw(st.integers(0, len(text)))
+        cut = data.draw(st.integers(0, 12))
+        insert = data.draw(st.text(alphabet=",:.\n0123456789-eE naif\"\r\x00", max_size=6))
+        text = text[:at] + insert + text[at + cut:]
+    path.write_text(text)
+    try:
+        take = livelink.read(path)
+    except LiveLinkFormatError as error:
+        assert str(error).startswith(str(path))
+    else:
+        assert take.weights.shape[1] == 52 and np.isfinite(take.weights).all() and take.samples[0] == 0
