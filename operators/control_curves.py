@@ -18,11 +18,11 @@ invalidates it).
 own handles along, and its neighbours keep their old tangents): afterwards the curve is the Catmull-Rom spline
 through the keys as they now are, changed only from two keys before a moved key to two keys after.
 
-Propagation (:mod:`operators.live`, live mode and Propagate Edits alike) uses three of these: :func:`fitted_regions`
-says which regions hold control keys, :func:`write_control_keys` writes a fitted region's propagated values as
-control keys (refitting only the span that changed) instead of a dense patch, and live mode calls
-:func:`fix_control_curves` before diffing, so a moved key's neighbours get their Catmull-Rom handles back and
-exactly the frames the spline changed on propagate.
+Propagation (:mod:`operators.propagation`, live mode and Propagate Edits alike) uses these:
+:func:`fitted_regions` says which regions hold control keys; :func:`write_control_keys` writes a fitted region's
+propagated values as control keys (refitting only the span that changed, in O(span), every key outside it kept
+as it is) instead of a dense patch; the full path calls :func:`fix_control_curves` before reading the curves (the
+incremental path fixes the handles of the keys it finds moved, :mod:`operators.propagation`).
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from bpy.props import EnumProperty, FloatProperty
 
 from .. import schema
 from ..core import catmull_rom, storage
-from . import backups, blend_data
-from . import model as model_ops
+from . import backups, blend_data, model_data
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, projected_model_poll
+from .progress import Progress
 
 PARAMETERISATION = catmull_rom.DEFAULT_PARAMETERISATION
 
@@ -98,13 +98,13 @@ class CurvesContext:
 
 def read_curves_context(context, model_name: str) -> CurvesContext:
     obj = find_model_object(context, model_name)
-    model = model_ops.get_model(obj)
-    if not model_ops.has_projection(obj):
+    model = model_data.get_model(obj)
+    if not model_data.has_projection(obj):
         raise ModelError(f"Model '{obj.name}' has no projected take: run Project Take first")
-    key = model_ops.model_key(obj)
+    key = model_data.model_key(obj)
     if key is None or key.animation_data is None or key.animation_data.action is None:
         raise ModelError(f"Model '{obj.name}' has no shape-key animation: run Project Take first")
-    snapshot = model_ops.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
+    snapshot = model_data.checked_stored(obj, schema.SNAPSHOT_KEY, storage.check_snapshot, model)
     if snapshot is None:
         raise ModelError(f"Model '{obj.name}' has no weights snapshot: run Project Take again")
     missing = [n for n in model.names if blend_data.find_fcurve(key, blend_data.shape_key_data_path(n)) is None]
@@ -173,13 +173,15 @@ def plan_fit(context, model_name: str, tolerance: float, regions: str = 'ALL') -
     if not np.isfinite(values).all():
         raise ModelError("Some shape-key curves have no value on some frames: run Project Take again")
     fits = {}
-    for region in chosen:
-        comps, metric = region_metric(model, region)
-        try:
-            fits[region] = catmull_rom.fit_region(frames, values[:, comps], metric, tolerance,
-                                                  parameterisation=PARAMETERISATION)
-        except ValueError as error:
-            raise ModelError(f"Cannot fit the {region} curves: {error}") from error
+    with Progress(context, "Fit Curves", len(chosen)) as progress:
+        for i, region in enumerate(chosen):
+            progress.step(i, region)
+            comps, metric = region_metric(model, region)
+            try:
+                fits[region] = catmull_rom.fit_region(frames, values[:, comps], metric, tolerance,
+                                                      parameterisation=PARAMETERISATION)
+            except ValueError as error:
+                raise ModelError(f"Cannot fit the {region} curves: {error}") from error
     dense = key_count(ctx.key, [model.names[c] for c in _columns(model, chosen)])
     return FitPlan(ctx, chosen, fits, dense)
 
@@ -206,7 +208,7 @@ def write_curve(key, name: str, key_frames, key_values) -> None:
     left, right = catmull_rom.bezier_handles(key_frames, key_values, PARAMETERISATION)
     fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path(name))
     blend_data.write_bezier_keys(fcurve, key_frames, key_values, left, right)
-    model_ops.widen_sliders(key, [name], np.asarray(key_values, np.float64)[:, None])
+    model_data.widen_sliders(key, [name], np.asarray(key_values, np.float64)[:, None])
 
 
 class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
@@ -285,8 +287,8 @@ def fix_control_curves(obj, regions=None) -> dict:
     """Recompute the handles of ``obj``'s fitted curves (``regions``: default all fitted) from their keys, so
     each is again the Catmull-Rom spline through its keys. Returns {shape key name: number of keys whose
     handles changed} for the curves that changed. Only handles are written, in bulk."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
+    model = model_data.get_model(obj)
+    key = model_data.model_key(obj)
     changed = {}
     for region in (fitted_regions(obj) if regions is None else regions):
         for c in model.region_components[region]:
@@ -295,7 +297,7 @@ def fix_control_curves(obj, regions=None) -> dict:
                 continue
             key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
             if np.any(np.diff(key_frames) <= 0):
-                fcurve.update()                           # a key dragged past another: sort first
+                blend_data.sort_keys(fcurve)              # a key dragged past another: sort first
                 key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
                 if np.any(np.diff(key_frames) <= 0):
                     raise ModelError(f"Curve '{model.names[c]}' has two keys on frame "
@@ -341,25 +343,42 @@ class ORTHOFACE_OT_fix_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
 # ----------------------------------------------------------------------------------------------------------
 # Propagation into fitted regions
 
-def write_control_keys(obj, region: str, frames, values, start: float, end: float, tolerance: float | None = None):
+def write_control_keys(obj, region: str, frames, values, start: float, end: float, tolerance: float | None = None,
+                       shapes=None):
     """Write new ``values`` (F, C) at ``frames`` of fitted ``region``, changed only between frames ``start`` and
-    ``end``, as control keys: keys outside the span stay, the span is refitted within ``tolerance`` mm (default:
-    the fit's). Returns the region's :class:`core.catmull_rom.RegionFit`. For propagation writing into a fitted
-    region; the caller stores its snapshot from the curves read back afterwards."""
-    model = model_ops.get_model(obj)
-    key = model_ops.model_key(obj)
+    ``end``, as control keys: keys outside the span stay exactly as they are (interpolation, handle types and
+    all), the span is refitted within ``tolerance`` mm (default: the fit's) in O(span)
+    (:func:`core.catmull_rom.refit_span`), and only the keys that differ are written
+    (:func:`operators.blend_data.key_memory.splice_control_keys`). ``shapes``: the region's curves' key shapes as
+    read this update (default: read now). Returns the region's :class:`core.catmull_rom.RegionFit` and, per curve,
+    the frames ``(low, high)`` outside which it plays as before. For propagation writing into a fitted region; the
+    caller stores its snapshot from the curves read back afterwards."""
+    model = model_data.get_model(obj)
+    key = model_data.model_key(obj)
     comps, metric = region_metric(model, region)
-    model_ops.check_displayable(values, [model.names[c] for c in comps], frames)
-    curves = []
-    for c in comps:
-        fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path(model.names[c]))
-        curves.append(catmull_rom.ControlCurve(*blend_data.read_fcurve_keys(fcurve)))
+    frames = np.asarray(frames, np.float64)
+    span = slice(int(np.searchsorted(frames, start, side="left")), int(np.searchsorted(frames, end, side="right")))
+    names = [model.names[c] for c in comps]
+    model_data.check_displayable(np.asarray(values)[span], names, frames[span])
+    fcurves = [blend_data.find_fcurve(key, blend_data.shape_key_data_path(name)) for name in names]
+    if shapes is None:
+        shapes = [_key_shape(fcurve) for fcurve in fcurves]
+    curves = [catmull_rom.ControlCurve(shape[0][:, 0].copy(), shape[0][:, 1].copy()) for shape in shapes]
     tolerance = float(tolerance or curve_record(obj).get("tolerance") or 0.5)
     fit = catmull_rom.refit_span(frames, values, curves, start, end, metric, tolerance,
                                  parameterisation=PARAMETERISATION)
-    for c, curve in zip(comps, fit.curves, strict=True):
-        write_curve(key, model.names[c], curve.key_frames, curve.key_values)
-    return fit
+    spans = []
+    for name, fcurve, shape, curve in zip(names, fcurves, shapes, fit.curves, strict=True):
+        spans.append(blend_data.key_memory.splice_control_keys(fcurve, shape, curve.key_frames, curve.key_values,
+                                                                PARAMETERISATION))
+        low, high = np.searchsorted(curve.key_frames, spans[-1])
+        model_data.widen_sliders(key, [name], np.asarray(curve.key_values[low:high + 1], np.float64)[:, None])
+    return fit, spans
+
+
+def _key_shape(fcurve):
+    view = blend_data.key_memory.records(fcurve)
+    return blend_data.read_key_shape(fcurve) if view is None else blend_data.key_memory.key_shape(view)
 
 
 classes = (
