@@ -370,7 +370,9 @@ class _Job:
         self.step("figure 6", line + (". NOT MET: " + "; ".join(shortfalls) if shortfalls else ""))
 
     def bind_face(self) -> None:
-        bound = _operator(self.bpy.ops.orthoface.bind_face_mesh, "bind face mesh", model=self.obj.name)
+        # The demo head was made for the demo face: its jaw edit opens the mouth there (the sample face pouts).
+        bound = _operator(self.bpy.ops.orthoface.bind_face_mesh, "bind face mesh", model=self.obj.name,
+                          default_face='DEMO_HEAD')
         self.result.figures["binding"] = _last(bound, "bound")
         self.step("bind face", self.result.figures["binding"])
 
