@@ -1,7 +1,7 @@
 """Retargeting: markers → a character's ARKit weights (``core.retarget.solve_weights``) against scipy.
 
 The problem: the shipped sample face (ICT-FaceKit, 51 ARKit shapes, eyes off as by default: 37 solved) at the 41
-AnimFace marker places (``core.retarget.SAMPLE_FACE_MARKERS``), driven by the shared Live Link recording's weights
+AnimFace marker places (``core.retarget.sample_face_layout``), driven by the shared Live Link recording's weights
 with 0.5 mm marker noise. 10k frames are the 180-frame recording played forward and back in turn (each pass with
 fresh noise). Rows: frames/s of our batched solve and of scipy's ``lsq_linear`` per frame on the same objective
 (``trf``, its default, and ``bvls``, its exact active-set method), with the weight and mesh errors of each against
@@ -25,7 +25,7 @@ BENCH_FRAMES = 10_000
 
 def sample_face_problem():
     """(face, mapping, rest (M, 3), deltas at the marker places (K, M, 3), per-vertex deltas (K, N, 3)) of the
-    sample face at :data:`core.retarget.SAMPLE_FACE_MARKERS` (vertices exactly: the virtual markers' places)."""
+    sample face at :func:`core.retarget.sample_face_layout` (vertices exactly: the virtual markers' places)."""
     from core import retarget
     from core.sample_face import load_sample_face
     face = load_sample_face()
@@ -62,16 +62,16 @@ def mesh_errors(face, true_weights, weights) -> tuple[float, float]:
 
 def animface_to_sample_face(name: str, **solve_options):
     """Solve the shared AnimFace take ``name`` for the sample face's weights: stabilised to the skull-fixed
-    markers, its first frame aligned to the face (``core.deform.align_auto``), displacements from that frame solved
+    markers, its first frame aligned to the face (``core.align.align_auto``), displacements from that frame solved
     at the markers' nearest surface points. Returns (take labels, aligned positions (F, M, 3), mapping, solve)."""
-    from core import axes, deform, mocap, retarget, stabilize
+    from core import align, axes, mocap, retarget, stabilize
     from core.sample_face import load_sample_face
     face = load_sample_face()
     take = mocap.read(SHARED_DATA / "animface" / name)
     positions = axes.to_blender(take.positions, "Y")
     positions = stabilize.remove_rigid_motion(positions, [take.labels.index(m) for m in ANIMFACE_REFERENCE],
                                               diagnostics=False).positions
-    alignment = deform.align_auto(positions[0], face.vertices, face.triangles)
+    alignment = align.align_auto(positions[0], face.vertices, face.triangles)
     aligned = alignment.transform.apply(positions.reshape(-1, 3)).reshape(positions.shape)
     bound = retarget.bound_points(face.vertices, face.triangles, face.deltas, aligned[0])
     mapping = retarget.map_shapes(face.expression_names)
@@ -149,8 +149,8 @@ def _end_to_end() -> list[Row]:
         bpy.ops.orthoface.build_model(take=coll.name)
         model_obj = bpy.data.objects[f"{coll.name} Model"]
         bpy.ops.orthoface.project_take(take=coll.name, model=model_obj.name)
-        bpy.ops.orthoface.add_sample_character()
-        character = bpy.context.scene.orthoface.character
+        bpy.ops.orthoface.add_sample_face()
+        character = addon_module("operators.sample_face").SAMPLE_FACE_NAME
         start = time.perf_counter()
         bpy.ops.orthoface.retarget(model=model_obj.name, character=character)
         first = time.perf_counter() - start

@@ -508,8 +508,9 @@ def character_name(args) -> str:
     if name in bpy.data.objects:
         return name
     if name.lower() == "sample":
-        call("orthoface.add_sample_character", "add the sample character")
-        return bpy.context.scene.orthoface.character
+        before = set(bpy.data.objects)
+        call("orthoface.add_sample_face", "add the sample face")
+        return next(obj.name for obj in bpy.data.objects if obj not in before and obj.type == 'MESH')
     raise CommandError(f"the file has no object named '{name}' (give --character-file, or --character sample)")
 
 

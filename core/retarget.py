@@ -16,7 +16,7 @@ names it lists; a value of ``null`` (``None``) leaves that shape key out.
 **Markers → weights** (:func:`solve_weights`): bounded least squares per frame with a ridge and a pull toward the
 previous frame, at the character's bound points (:func:`bound_points`: the markers' nearest surface points, once
 aligned). **Weights → markers** (:func:`virtual_markers`, :func:`weights_to_take`): the blendshape sum at chosen
-vertices, e.g. :data:`SAMPLE_FACE_MARKERS` (the 41 AnimFace marker places on the sample face), into a ``Take``
+vertices, e.g. :func:`sample_face_layout` (the 41 AnimFace marker places on the sample face), into a ``Take``
 with dropped frames as gaps and the recording's head rotation kept beside the markers, never baked in.
 """
 
@@ -430,26 +430,11 @@ class BoundPoints:
         return (self.rest if rest is None else np.asarray(rest, dtype=np.float64)) + self.deltas
 
 
-def skin_triangles(triangles, n_vertices: int) -> np.ndarray:
-    """Indices of the triangles in the mesh's largest connected part: the skin of a head that also holds eyeballs,
-    teeth or a mouth cavity (markers must bind to the skin, never to an eyeball behind the lid)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    triangles = np.asarray(triangles, dtype=np.int64)
-    rows = np.concatenate([triangles[:, 0], triangles[:, 1], triangles[:, 2]])
-    cols = np.concatenate([triangles[:, 1], triangles[:, 2], triangles[:, 0]])
-    graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n_vertices, n_vertices))
-    _, label = connected_components(graph, directed=False)
-    part = label[triangles[:, 0]]
-    sizes = np.bincount(label[np.unique(triangles)], minlength=label.max() + 1)
-    return np.flatnonzero(part == int(np.argmax(sizes)))
-
-
 def bound_points(vertices, triangles, deltas, markers, surface=None) -> BoundPoints:
     """Bind ``markers`` (M, 3, already aligned into the mesh's space) to their nearest points on the mesh
     (``vertices`` (N, 3), ``triangles`` (T, 3)); ``deltas`` (K, N, 3) the shape keys' offsets from the basis,
-    interpolated barycentrically at those points. ``surface``: a prebuilt ``core.deform.SurfaceIndex``."""
-    from .deform import SurfaceIndex
+    interpolated barycentrically at those points. ``surface``: a prebuilt ``core.surface.SurfaceIndex``."""
+    from .surface import SurfaceIndex
     deltas = np.asarray(deltas, dtype=np.float64)
     surface = surface or SurfaceIndex(vertices, triangles)
     closest, triangle, barycentric, distance = surface.nearest(markers)
@@ -460,40 +445,21 @@ def bound_points(vertices, triangles, deltas, markers, surface=None) -> BoundPoi
     return BoundPoints(closest, at_points, distance, triangle, barycentric)
 
 
-#: The 41 AnimFace markers placed on the sample face: (label, vertex, region). Nearest vertices of the first frame
-#: of the shared JawMoCap take once stabilised and aligned to the face (``core.deform.align_auto``: 2.4 mm RMS),
-#: so that a take made from ARKit weights has the layout, names and regions of a real capture.
-SAMPLE_FACE_MARKERS = (
-    ("ForeHead_M", 8488, "forehead"), ("ForeHead_L", 2716, "forehead"), ("ForeHead_R", 1292, "forehead"),
-    ("Leyebrow_M", 3249, "left_eyebrow"), ("Leyebrow_Inside", 4245, "left_eyebrow"),
-    ("Leyebrow_Outside", 3911, "left_eyebrow"), ("Eyebrow_Center", 2058, ""),
-    ("Reyebrow_M", 1695, "right_eyebrow"), ("Reyebrow_Inside", 2056, "right_eyebrow"),
-    ("Reyebrow_Outside", 1704, "right_eyebrow"), ("NoseTop", 4522, ""), ("NoseHead", 5316, ""),
-    ("NoseHead_L", 3355, ""), ("NoseHead_R", 1167, ""),
-    ("Leye_Up", 6565, "left_eye"), ("Leye_Down", 4341, "left_eye"), ("Leye_Inside", 4486, "left_eye"),
-    ("Leye_Outside", 3409, "left_eye"), ("Reye_Up", 6629, "right_eye"), ("Reye_Down", 1087, "right_eye"),
-    ("Reye_Inside", 4487, "right_eye"), ("Reye_Outside", 866, "right_eye"),
-    ("Lcheek_Up", 3869, "left_cheek"), ("Lcheek_Down", 2461, "left_cheek"), ("Lcheek_Outside", 2621, "left_cheek"),
-    ("Rcheek_up", 904, "right_cheek"), ("Rcheek_Down", 220, "right_cheek"), ("Rcheek_Outside", 1894, "right_cheek"),
-    ("Mouth_Up", 2641, "upper_lip"), ("Mouth_Down", 3124, "lower_lip"), ("Mouth_UpL1", 2380, "upper_lip"),
-    ("Mouth_Lend", 3618, "upper_lip"), ("Mouth_UpR1", 144, "upper_lip"), ("Mouth_Rend", 1465, "upper_lip"),
-    ("Mouth_DownL", 2447, "lower_lip"), ("Mouth_DownR", 397, "lower_lip"),
-    ("Chin", 969, "jaw"), ("Chin_R1", 1726, "jaw"), ("Chin_R2", 236, "jaw"), ("Chin_L1", 3883, "jaw"),
-    ("Chin_L2", 2484, "jaw"),
-)
-#: Head-stabilisation markers of that layout (skull-fixed: the bridge and the nose).
-SAMPLE_FACE_REFERENCE = ("Eyebrow_Center", "NoseTop", "NoseHead", "NoseHead_L", "NoseHead_R")
-
-
 def sample_face_layout() -> tuple[list[str], np.ndarray, dict[str, list[str]]]:
-    """(labels, vertex indices, region → labels) of :data:`SAMPLE_FACE_MARKERS`."""
-    labels = [label for label, _, _ in SAMPLE_FACE_MARKERS]
-    vertices = np.array([vertex for _, vertex, _ in SAMPLE_FACE_MARKERS])
-    regions: dict[str, list[str]] = {}
-    for label, _, region in SAMPLE_FACE_MARKERS:
-        if region:
-            regions.setdefault(region, []).append(label)
-    return labels, vertices, regions
+    """(labels, vertex indices, region → labels) of the 41 AnimFace markers on the sample face
+    (``core.sample_face.animface_landmarks``), regions assigned as *Auto Regions* does: a take made from ARKit
+    weights has the layout, names and regions of a real capture."""
+    from .regions import auto_assign
+    from .sample_face import animface_landmarks, load_sample_face
+    landmarks = animface_landmarks(load_sample_face())
+    labels = list(landmarks)
+    return labels, np.array([landmarks[label] for label in labels]), auto_assign(labels).region_map()
+
+
+def sample_face_reference(labels, regions) -> list[str]:
+    """The head-stabilisation markers of that layout (skull-fixed names: the bridge and the nose)."""
+    from .regions import guess_reference_markers
+    return guess_reference_markers(labels, [label for members in regions.values() for label in members])
 
 
 def virtual_markers(weights, vertices, deltas, vertex_indices) -> np.ndarray:

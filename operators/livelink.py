@@ -11,7 +11,7 @@ rate.
   An existing shape-key action is kept as a backup first. ``rotate_character`` keys the head's yaw/pitch/roll on
   the character object's rotation (about Z, X and Y: Blender's up, right and forward axes; radians, as ARKit).
 - Without: the weights drive the sample face (``core.sample_face``) and its 41 marker places
-  (``core.retarget.SAMPLE_FACE_MARKERS``, AnimFace's labels and regions) become a marker take, so the whole
+  (``core.retarget.sample_face_layout``, AnimFace's labels and regions) become a marker take, so the whole
   OrthoFace loop applies (model, edits, propagation, retarget). A dropped frame is a gap. The head rotation is not
   baked into the markers: it is keyed on the take's head empty (as if stabilised), about the bridge and nose
   markers' centre, so *Export* with *Restore Head Motion* puts it back.
@@ -93,19 +93,20 @@ def plan_livelink(filepath: str, scene, *, character: str = "", mapping_path: st
                             values=mapping.character_weights(recording.weights), take=None, name=name,
                             rotate=rotate_character)
     face = load_sample_face()
-    labels, vertices, _ = retarget.sample_face_layout()
+    labels, vertices, layout_regions = retarget.sample_face_layout()
+    reference_labels = retarget.sample_face_reference(labels, layout_regions)
     mapping = retarget.map_shapes(face.expression_names)
     take = retarget.weights_to_take(mapping.character_weights(recording.weights), face.vertices, face.deltas,
                                     vertices, labels, recording.rate, samples=recording.samples,
                                     head=recording.head, source_path=str(filepath))
     rotations = np.full((recording.n_samples, 3, 3), np.nan)
     rotations[recording.samples] = head_rotations(recording.head)
-    reference = [labels.index(m) for m in retarget.SAMPLE_FACE_REFERENCE]
+    reference = [labels.index(m) for m in reference_labels]
     pivot = face.vertices[vertices[reference]].mean(axis=0)
     translations = pivot - np.einsum("fij,j->fi", rotations, pivot)
     motion = SimpleNamespace(rotations=rotations, translations=translations)
     plan = ImportPlan(name=name, take=take, positions=take.positions, frames=every, frame_step=step, up_axis="Z",
-                      scale=1.0, scene_fps=fps, motion=motion, reference=list(retarget.SAMPLE_FACE_REFERENCE))
+                      scale=1.0, scene_fps=fps, motion=motion, reference=reference_labels)
     return LiveLinkPlan(recording=recording, fps=fps, frames=row_frames, character=None, take=plan, name=name)
 
 

@@ -2,8 +2,10 @@
 
 **Retarget** (``orthoface.retarget``). The take as it is now (the model's curves, edits and propagation included:
 what *Bake Markers* would make, ``operators.bake.plan_bake``) is brought into the character mesh's local space
-through both objects' world matrices and aligned to its surface like *Bind Face Mesh* aligns a face (the rest
-frame's markers onto the surface, ``core.deform.align_auto``). The markers' nearest surface points are bound,
+through both objects' world matrices and aligned to its skin (its largest connected part) by *Bind Face Mesh*'s
+alignment (``operators.bind``: ``alignment`` AUTO, AS_PLACED, VERTEX_GROUPS or MAPPING with ``alignment_mapping``;
+the rest sample's markers, ``core.align``; a poor automatic fit is refused or warned about as Bind does). The
+markers' nearest skin points are bound,
 each shape key's offset from its relative key is read there, and the weights are solved per frame
 (``core.retarget.solve_weights``: bounded least squares in each shape key's slider range within [0, 1], eyes off
 unless ``include_eyes``). The character's shape keys are matched to ARKit names by the rules of
@@ -17,8 +19,8 @@ Retargeting again solves the take again but rewrites only the frames whose marke
 100-140 and nowhere else; other settings, another model, or *Fit Curves* rewrite everything. The report gives the
 marker residual per region in the capture's mm and the shape keys it left out.
 
-**Add Sample Character** (``orthoface.add_sample_character``): the shipped ICT-FaceKit face
-(``core.sample_face``) as a mesh with its 51 ARKit shape keys, the built-in character.
+The built-in character is the sample face (*Add Sample Face*, ``operators.sample_face``: ICT-FaceKit with its 51
+ARKit shape keys).
 """
 
 from __future__ import annotations
@@ -30,13 +32,12 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .. import schema
-from ..core import catmull_rom, deform, retarget
-from ..core.sample_face import ATTRIBUTION, load_sample_face
+from ..core import align, catmull_rom, retarget, surface
 from . import backups, blend_data
 from . import bake as bake_ops
+from . import bind as bind_ops
 from .base import ModelProperty, OrthoFaceError, OrthoFaceOperator, object_mode_poll, projected_model_poll
 
-SAMPLE_CHARACTER_NAME = "Sample Face (ICT-FaceKit)"
 #: Changes smaller than this (metres of a marker, through the signature) do not count as a changed frame.
 SIGNATURE_TOLERANCE = 1e-7
 #: Fit Curves: the control keys may move any marker place on the character by at most this much from the solve.
@@ -53,7 +54,7 @@ class RetargetError(OrthoFaceError):
 def character_object(name: str):
     """The mesh object ``name`` with shape keys; RetargetError naming what is missing."""
     if not name:
-        raise RetargetError("Name the character: a mesh object with ARKit shape keys (or Add Sample Character)")
+        raise RetargetError("Name the character: a mesh object with ARKit shape keys (or Add Sample Face)")
     obj = bpy.data.objects.get(name)
     if obj is None:
         raise RetargetError(f"No object named '{name}'")
@@ -103,24 +104,6 @@ def weight_bounds(obj, names) -> tuple[np.ndarray, np.ndarray]:
     return low, np.maximum(low, high)
 
 
-def mesh_triangles(mesh) -> np.ndarray:
-    from .preview import mesh_triangles as triangles
-    return triangles(mesh)
-
-
-def add_sample_character(context, name: str = SAMPLE_CHARACTER_NAME):
-    """A new mesh object of the sample face with its ARKit shape keys, linked to the scene."""
-    face = load_sample_face()
-    mesh = bpy.data.meshes.new(name)
-    blend_data.set_mesh_geometry(mesh, face.vertices, face.triangles)
-    obj = bpy.data.objects.new(name, mesh)
-    context.scene.collection.objects.link(obj)
-    blend_data.add_shape_keys(obj, face.expression_names, face.vertices + face.deltas, slider_min=0.0,
-                              slider_max=1.0)
-    obj["orthoface_attribution"] = ATTRIBUTION
-    return obj
-
-
 # ----------------------------------------------------------------------------------------------------------
 # Planning a retarget (changes nothing)
 
@@ -152,7 +135,8 @@ def _rest_frame(positions, rest_frame: int) -> int:
 
 
 def plan_retarget(context, model_name: str, character: str, mapping_path: str = "", include_eyes: bool = False,
-                  rest_frame: int = -1, fit_curves: bool = False, rest: str = 'TAKE') -> RetargetPlan:
+                  rest_frame: int = -1, fit_curves: bool = False, rest: str = 'TAKE', alignment: str = 'AUTO',
+                  alignment_mapping: str = "") -> RetargetPlan:
     """``rest``: ``'TAKE'``: the markers' rest is the take's rest sample (``rest_frame``, -1: the first complete
     one), for an actor who starts neutral; ``'CHARACTER'``: the character's own neutral surface at the markers,
     for a take made from this face (a Live Link import through the sample face) or one that never rests."""
@@ -167,27 +151,35 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     local = positions @ to_mesh[:3, :3].T + to_mesh[:3, 3]
     rest_index = _rest_frame(local, rest_frame)
     basis, deltas = shape_deltas(obj, mapping.shapes)
-    triangles = mesh_triangles(obj.data)
-    if triangles.size == 0:
+    all_triangles = bind_ops.mesh_triangles(obj.data)
+    if all_triangles.size == 0:
         raise RetargetError(f"Character '{obj.name}' has no faces to bind the markers to")
-    triangles = triangles[retarget.skin_triangles(triangles, len(basis))]
+    skin = surface.largest_component(basis, all_triangles)       # never an eyeball or a mouth cavity
+    triangles = all_triangles[skin]
     signature = _signature(positions)
     settings = json.dumps({"model": model_obj.name, "mapping": mapping_path, "eyes": include_eyes,
                            "rest": [rest, rest_index], "fit": fit_curves, "shapes": mapping.shapes,
                            # a moved character or another mesh: align again, rewrite everything
-                           "mesh": [len(basis), np.round(to_mesh, 9).ravel().tolist()]})
+                           "mesh": [len(basis), np.round(to_mesh, 9).ravel().tolist()],
+                           "alignment": [alignment, alignment_mapping]})
     stored = None if fit_curves else _last_retarget(obj, frames, settings)
+    unit_scale = bind_ops.world_scale(obj.matrix_world), bind_ops.world_scale(model_obj.matrix_world)
+    warning = ""
     if stored is not None and abs(stored["signature"][rest_index] - signature[rest_index]) <= SIGNATURE_TOLERANCE:
         # The rest sample is as it was: the same alignment (it depends on nothing else), and only changed rows.
-        alignment = _alignment_from_matrix(stored["alignment"])
+        fitted = _alignment_from_matrix(stored["alignment"])
         rows = np.flatnonzero(np.abs(stored["signature"] - signature) > SIGNATURE_TOLERANCE)
     else:
         rows = None
         try:
-            alignment = deform.align_auto(local[rest_index], basis, triangles)
+            fitted = bind_ops._align(alignment, local[rest_index], labels, obj, basis, all_triangles, skin,
+                                     alignment_mapping)
+            if alignment == 'AUTO':
+                warning = align.check_alignment(fitted, local[rest_index],
+                                                align.capture_mm(*unit_scale, fitted.transform.scale))
         except ValueError as error:
             raise RetargetError(f"Cannot align the markers to '{obj.name}': {error}") from error
-    aligned = alignment.transform.apply(local.reshape(-1, 3)).reshape(local.shape)
+    aligned = fitted.transform.apply(local.reshape(-1, 3)).reshape(local.shape)
     bound = retarget.bound_points(basis, triangles, deltas, aligned[rest_index])
     low, high = weight_bounds(obj, mapping.shapes)
     excluded = [] if include_eyes else mapping.eye_indices()
@@ -204,13 +196,12 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
             values[start:stop] = retarget.solve_weights(aligned[start:stop], targets, rest_points,
                                                         previous=previous, **options).weights
     residual = retarget.marker_residuals(aligned, targets, rest_points, values)
-    from .preview import _capture_mm
-    unit_mm = _capture_mm(model_obj, obj.matrix_world, alignment.transform.scale)
+    unit_mm = align.capture_mm(*unit_scale, fitted.transform.scale)
     residual_mm = {region: value * unit_mm for region, value in
                    retarget.region_residuals(residual, labels, model.regions).items()}
     return RetargetPlan(obj=obj, mapping=mapping, frames=frames, values=values, rows=rows,
                         residual_mm=residual_mm, excluded=[mapping.shapes[i] for i in excluded],
-                        alignment=alignment, unit_mm=unit_mm, signature=signature, settings=settings,
+                        alignment=fitted, unit_mm=unit_mm, signature=signature, settings=settings, warning=warning,
                         fit_curves=fit_curves, metric=bound.deltas * unit_mm)
 
 
@@ -241,11 +232,11 @@ def _last_retarget(obj, frames, settings: str) -> dict | None:
     return stored
 
 
-def _alignment_from_matrix(matrix) -> deform.Alignment:
+def _alignment_from_matrix(matrix) -> align.Alignment:
     matrix = np.asarray(matrix, dtype=np.float64)
     scale = float(np.cbrt(np.linalg.det(matrix[:3, :3])))
-    return deform.Alignment(deform.Similarity(scale, matrix[:3, :3] / scale, matrix[:3, 3].copy()), 0.0, 0.0,
-                            "as last time")
+    return align.Alignment(align.Similarity(scale, matrix[:3, :3] / scale, matrix[:3, 3].copy()), 0.0, 0.0,
+                           "as last time")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -319,6 +310,10 @@ class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator
         description="Which neutral face the markers' motion is measured from")
     rest_frame: IntProperty(name="Rest Sample", default=-1, min=-1,
                             description="Sample index of the actor's neutral face (-1: the first complete sample)")
+    alignment: EnumProperty(name="Alignment", items=bind_ops._ALIGNMENTS, default='AUTO',
+                            description="How the markers are put on the character (as Bind Face Mesh does)")
+    alignment_mapping: StringProperty(name="Alignment Mapping", default="", subtype='FILE_PATH',
+                                      description='Alignment JSON Mapping: {"marker label": vertex index}')
 
     @classmethod
     def poll(cls, context):
@@ -326,7 +321,9 @@ class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator
 
     def run(self, context):
         plan = plan_retarget(context, self.model, self.character, self.mapping_path, self.include_eyes,
-                             self.rest_frame, self.fit_curves, self.rest)
+                             self.rest_frame, self.fit_curves, self.rest, self.alignment, self.alignment_mapping)
+        if plan.warning:
+            self.report({'WARNING'}, f"'{plan.obj.name}': {plan.warning}")
         kept = apply_plan(plan)
         if kept:
             self.report({'INFO'}, backups.kept_message(kept))
@@ -342,24 +339,5 @@ class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator
         return {'FINISHED'}
 
 
-class ORTHOFACE_OT_add_sample_character(OrthoFaceOperator, bpy.types.Operator):
-    """Add the sample face (ICT-FaceKit, MIT) with its 51 ARKit shape keys, as a character to retarget onto"""
-    bl_idname = "orthoface.add_sample_character"
-    bl_label = "Add Sample Character"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return object_mode_poll(cls, context)
-
-    def run(self, context):
-        obj = add_sample_character(context)
-        settings = getattr(context.scene, "orthoface", None)
-        if settings is not None and hasattr(settings, "character"):
-            settings.character = obj.name
-        self.report({'INFO'}, f"Added '{obj.name}': {len(obj.data.shape_keys.key_blocks) - 1} ARKit shape keys")
-        return {'FINISHED'}
-
-
-classes = (ORTHOFACE_OT_retarget, ORTHOFACE_OT_add_sample_character)
+classes = (ORTHOFACE_OT_retarget,)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -6,7 +6,8 @@ import bpy
 from ..operators import base
 from ..operators.livelink import EXPORT_ANIM_OT_livelink_csv
 from ..operators.mocap_files import IMPORT_ANIM_OT_facial_mocap
-from ..operators.retarget import ORTHOFACE_OT_add_sample_character, ORTHOFACE_OT_retarget
+from ..operators.retarget import ORTHOFACE_OT_retarget
+from ..operators.sample_face import ORTHOFACE_OT_add_sample_face
 from .panels import _OrthoFacePanel
 
 
@@ -38,7 +39,7 @@ class VIEW3D_PT_orthoface_character(_OrthoFacePanel, bpy.types.Panel):
             box.label(text="Build a model and project a take first", icon='INFO')
         if settings.retarget_residual:
             box.label(text=settings.retarget_residual, icon='DRIVER_DISTANCE')
-        box.operator(ORTHOFACE_OT_add_sample_character.bl_idname, icon='USER')
+        box.operator(ORTHOFACE_OT_add_sample_face.bl_idname, icon='USER')
         row = box.row(align=True)
         row.operator(IMPORT_ANIM_OT_facial_mocap.bl_idname, text="Import Live Link", icon='IMPORT').character = \
             settings.character

@@ -33,9 +33,9 @@ def projected(scene, run_op, core, tmp_path):
 
 @pytest.fixture
 def character(scene, run_op):
-    out = run_op(bpy.ops.orthoface.add_sample_character)
+    out = run_op(bpy.ops.orthoface.add_sample_face)
     assert out.finished, out
-    return bpy.data.objects[addon_module("operators.retarget").SAMPLE_CHARACTER_NAME]
+    return bpy.data.objects[addon_module("operators.sample_face").SAMPLE_FACE_NAME]
 
 
 def _weights(obj, blend_data, names, frames):
@@ -222,9 +222,9 @@ def test_cli_run_with_a_character_then_retarget_again(scene, core, tmp_path, cap
     capfd.readouterr()
     assert cli.main(["run", str(path), "--out", str(tmp_path / "job"), "--no-curves", "--character", "sample"]) == 0
     out = capfd.readouterr().out
-    assert "retargeted onto Sample Face (ICT-FaceKit): marker residual" in out
+    assert "retargeted onto Sample Face: marker residual" in out
     blend = tmp_path / "job" / "jaw.blend"
-    assert cli.main(["retarget", "--blend", str(blend), "--character", "Sample Face (ICT-FaceKit)",
+    assert cli.main(["retarget", "--blend", str(blend), "--character", "Sample Face",
                      "--save", str(tmp_path / "again.blend")]) == 0
     assert "retargeted onto" in capfd.readouterr().out
     assert cli.main(["retarget", "--blend", str(blend), "--character", "Nobody", "--save",
@@ -267,8 +267,8 @@ def test_the_whole_loop_on_a_livelink_take_gives_the_recording_back(scene, run_o
     assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
     model_obj = bpy.data.objects[f"{coll.name} Model"]
     assert run_op(bpy.ops.orthoface.project_take, take=coll.name, model=model_obj.name).finished
-    assert run_op(bpy.ops.orthoface.add_sample_character).finished
-    character = bpy.context.scene.orthoface.character
+    assert run_op(bpy.ops.orthoface.add_sample_face).finished
+    character = addon_module("operators.sample_face").SAMPLE_FACE_NAME
     out = run_op(bpy.ops.orthoface.retarget, model=model_obj.name, character=character, rest='CHARACTER')
     assert out.finished, "\n".join(m for _, m in out.reports)
     recording = core.livelink.read(path)

@@ -167,8 +167,8 @@ def recording_round_trip():
 def test_livelink_round_trip_through_the_sample_face(recording_round_trip):
     """CSV → ICT → 41 virtual markers (0.5 mm noise) → solve → weights, eyes off (the default).
 
-    Measured (seed 0): mesh error 0.27 mm RMS / 0.97 mm p99 against 6.2 mm for no solve; weight errors: jaw 0.03,
-    mouth 0.04, brow 0.03. Bounds here leave ~25 % room."""
+    Measured (seed 0, the sample face's AnimFace landmarks): mesh error 0.26 mm RMS / 0.79 mm p99 against 6.2 mm
+    for no solve; mean weight errors: jaw 0.017, mouth 0.059, brow 0.019, cheek 0.059, nose 0.027."""
     face, mapping, rest, deltas, truth, markers = recording_round_trip
     eyes = mapping.eye_indices()
     solve = solve_weights(markers, rest + deltas, rest, exclude=eyes)
@@ -178,7 +178,7 @@ def test_livelink_round_trip_through_the_sample_face(recording_round_trip):
     nothing, _ = mesh_errors(face, truth, np.zeros_like(truth))
     assert rms < 0.35 and p99 < 1.25 and nothing > 5.0
     error = np.abs(solve.weights - truth)
-    for group, bound in (("jaw", 0.05), ("mouth", 0.06), ("brow", 0.05), ("cheek", 0.08), ("nose", 0.08)):
+    for group, bound in (("jaw", 0.04), ("mouth", 0.075), ("brow", 0.04), ("cheek", 0.075), ("nose", 0.05)):
         columns = [i for i, name in enumerate(mapping.arkit) if name.startswith(group)]
         assert error[:, columns].mean() < bound, group
     assert (solve.weights[:, eyes] == 0).all()
@@ -189,9 +189,9 @@ def test_livelink_round_trip_through_the_sample_face(recording_round_trip):
 
 @pytest.mark.parametrize("include_eyes", [False, True])
 def test_plain_nnls_and_clipping_are_worse(recording_round_trip, include_eyes):
-    """The reasons for the bounded, regularised solve. Measured (weight error, mesh RMS): eyes off: ours 0.040 /
-    0.27 mm, plain NNLS (no upper bound, no ridge, no pull) 0.046 / 0.31 mm, unbounded then clipped 0.064 /
-    0.88 mm; eyes on: 0.062 / 0.30, 0.095 / 0.46, 0.148 / 1.08."""
+    """The reasons for the bounded, regularised solve. Measured (weight error, mesh RMS): eyes off: ours 0.048 /
+    0.26 mm, plain NNLS (no upper bound, no ridge, no pull) 0.058 / 0.31 mm, unbounded then clipped 0.100 /
+    1.46 mm; eyes on: 0.061 / 0.28, 0.065 / 0.28, 0.103 / 1.00."""
     face, mapping, rest, deltas, truth, markers = recording_round_trip
     eyes = [] if include_eyes else mapping.eye_indices()
     reference = truth.copy()
@@ -205,7 +205,7 @@ def test_plain_nnls_and_clipping_are_worse(recording_round_trip, include_eyes):
     def weight_error(weights):
         return np.abs(weights - truth)[:, solved].mean()
 
-    assert weight_error(ours) < (0.75 if include_eyes else 0.92) * weight_error(nnls)
+    assert weight_error(ours) < (0.98 if include_eyes else 0.9) * weight_error(nnls)
     assert weight_error(ours) < 0.7 * weight_error(clipped)
     assert mesh_errors(face, reference, clipped)[0] > 2.5 * mesh_errors(face, reference, ours)[0]
 
@@ -271,9 +271,9 @@ def test_bound_points_interpolate_the_shapes_at_the_nearest_surface_points():
     markers = face.vertices[vertices] + np.array([0, -0.002, 0])       # 2 mm in front of the face
     bound = retarget.bound_points(face.vertices, face.triangles, face.deltas, markers)
     assert np.all(bound.distance < 0.0025)
-    # 2 mm off the surface, a marker binds to a point near its vertex: the shapes agree there within 1.5 mm
-    # (measured 1.45 mm at most, mostly on the lips, where neighbouring vertices move differently).
-    np.testing.assert_allclose(bound.deltas, face.deltas[:, vertices], atol=1.5e-3)
+    # 2 mm off the surface, a marker binds to a point near its vertex: the shapes agree there within 2 mm
+    # (measured 1.6 mm at most, on the lips, where neighbouring vertices move differently).
+    np.testing.assert_allclose(bound.deltas, face.deltas[:, vertices], atol=2e-3)
     np.testing.assert_allclose(bound.targets(markers) - markers, bound.deltas)
 
 
@@ -284,15 +284,6 @@ def test_marker_residuals_are_the_solves_own():
     solve = solve_weights(positions, targets, rest)
     residual = retarget.marker_residuals(positions, targets, rest, solve.weights)
     np.testing.assert_allclose(residual, solve.residual, atol=1e-12)
-
-
-def test_skin_triangles_are_the_largest_part():
-    face = load_sample_face()
-    n = len(face.vertices)
-    eye = np.array([[n, n + 1, n + 2], [n + 1, n + 2, n + 3]])          # a small separate part
-    triangles = np.vstack([face.triangles, eye])
-    skin = retarget.skin_triangles(triangles, n + 4)
-    np.testing.assert_array_equal(skin, np.arange(len(face.triangles)))
 
 
 def test_a_shape_whose_bounds_meet_is_held_there():
