@@ -67,6 +67,20 @@ class OrthoFaceSceneSettings(BuildOptions, bpy.types.PropertyGroup):
                                    description="Whether live propagation is on (toggle it with the Live "
                                                "Propagation operator): edits of sliders or weight curves "
                                                "propagate as you make them, honouring the region locks")
+    character: StringProperty(name="Character", default="",
+                              description="Mesh object with ARKit shape keys that Retarget drives (Character box)")
+    character_mapping: StringProperty(name="Mapping", default="", subtype='FILE_PATH',
+                                      description='JSON {"shape key": "ARKit name"} for a character with its own '
+                                                  'shape-key names (empty: ARKit, Live Link and ICT-style names)')
+    character_eyes: BoolProperty(name="Include Eyes", default=False,
+                                 description="Retarget blink, gaze, squint and wide from markers too")
+    character_rest: EnumProperty(name="Rest", default='TAKE', items=(
+        ('TAKE', "Take", "The actor's neutral face is the take's first complete sample"),
+        ('CHARACTER', "Character", "The character's own neutral face (a take made from this face, e.g. a Live "
+                                   "Link import through the sample face)")),
+        description="Which neutral face Retarget measures the markers' motion from")
+    retarget_residual: StringProperty(name="Residual", default="",
+                                      description="The last retarget's marker residual per region (mm)")
 
 
 _MODEL_ANNOTATIONS = {

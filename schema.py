@@ -106,6 +106,10 @@ PROJECTION_STATE_KEY = PREFIX + "projection_state"
 # A take's identity (made when a model is projected from it) and, on the model, the projected take's.
 TAKE_ID_KEY = PREFIX + "take_id"
 PROJECTION_TAKE_ID_KEY = PREFIX + "projection_take_id"
+# On a character retargeted onto (operators/retarget.py): the sample frames and a per-frame signature of the markers
+# it was solved from (so a new retarget rewrites only the frames that changed), and the settings (JSON) used.
+RETARGET_KEY = PREFIX + "retarget"
+RETARGET_SETTINGS_KEY = PREFIX + "retarget_settings"
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -28,6 +28,8 @@ MODULES = (
     "comparison",
     "render",
     "report",
+    "retarget",
+    "livelink",
 )
 
 
