@@ -88,7 +88,7 @@ def test_an_edit_with_propagation_then_retarget_changes_only_the_edited_span(pro
     assert changed.size > 10
     assert set(frames[changed]) <= set(edited.astype(float))
     assert "Kept the previous weight curves" in " ".join(out.messages("INFO"))
-    backups = [a for a in bpy.data.actions if a.get("orthoface_backup_of") == character.name]
+    backups = addon_module("operators.backups").backups_of(character)   # tagged by the character's id
     assert len(backups) == 1                     # the first retarget found no action to keep
     again = run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name)
     assert again.finished and "0 of 240 frames written" in again.messages("INFO")[-1], again
