@@ -28,6 +28,8 @@ MODULES = (
     "comparison",
     "render",
     "report",
+    "retarget",
+    "livelink",
     "animator_tools",
     "view_tools",
 )

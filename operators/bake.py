@@ -11,7 +11,7 @@ from bpy.props import StringProperty
 from .. import schema
 from ..core import axes, mocap, planning, storage
 from ..core.model import OrthoBlendshapeModel
-from . import blend_data, model_data
+from . import model_data, playback, provenance
 from . import regions as regions_ops
 from .base import (
     ModelError,
@@ -44,14 +44,15 @@ def plan_bake(context, model_name: str, name: str) -> BakePlan:
         if model_data.has_projection(obj) else None
     if data is None:
         raise ModelError(f"Model '{obj.name}' has no projected take to bake: run Project Take first")
-    key = model_data.model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
-    frames = data["frames"]
-    # What Blender displays: each curve clamped to its shape key's slider range.
-    keyed = blend_data.read_shape_key_values(key, model.names, frames)
-    shown = planning.displayed_values(keyed, *model_data.slider_ranges(key, model.names))
-    n_clamped = int((np.abs(shown - keyed) > 0).sum())
+    provenance.check_current(obj, "Bake Markers")
+    frames, valid = data["frames"], data["valid"].astype(bool)
+    # What Blender plays (operators/playback.py): modifiers, mutes and slider ranges evaluated; NLA, drivers and
+    # non-finite values refused.
+    played = playback.played_values(obj, model_data.model_key(obj), model.names, frames[valid],
+                                    what="Bake refused: ")
+    shown = np.zeros((frames.size, model.n_components))
+    shown[valid] = played.values
+    n_clamped = played.n_clamped
     weights = model.values_to_weights(shown)
     labels = [str(s) for s in data["labels"]]
     try:
@@ -60,7 +61,8 @@ def plan_bake(context, model_name: str, name: str) -> BakePlan:
     except ValueError as error:
         raise ModelError(f"The projection stored in '{obj.name}' does not match its model: {error}") from error
     up_axis, scale = str(data["up_axis"]), float(data["scale"])
-    source = str(obj.get(schema.PROJECTION_TAKE_KEY, obj.name))
+    projected = provenance.projected_take(obj)          # by id: a renamed take is still the source
+    source = projected.name if projected is not None else str(obj.get(schema.PROJECTION_TAKE_KEY, obj.name))
     take = mocap.Take(labels=labels, positions=axes.to_file(positions, up_axis, scale),
                       rate=float(data["rate"]), first_frame=int(data["first_frame"]), source_units="m",
                       source_path="")
@@ -97,7 +99,7 @@ class ORTHOFACE_OT_bake_markers(OrthoFaceOperator, ModelProperty, bpy.types.Oper
             for marker in take_markers(coll):
                 regions_ops.set_marker_region(marker, regions.get(schema.marker_label(marker), ""))
         schema.set_take_fields(coll, baked_from=bake.obj.name)
-        if source is not None and take_head(source) is not None:
+        if source is not None and take_head(source) is not None and provenance.projected_stabilized(bake.obj, source):
             schema.set_take_fields(coll, head_take=source.name)  # in the source's stabilised frame: share its head
         bake.obj[schema.LAST_BAKE_KEY] = coll.name
         take = bake.take.take

@@ -37,9 +37,10 @@ from bpy.app.handlers import persistent
 from bpy.props import StringProperty
 
 from .. import props, schema
-from ..core import axes, planning, skin, sliders
+from ..core import axes, planning, skin, sliders, validation
+from ..core.labels import label_list, unique_labels
 from ..core.model import OrthoBlendshapeModel, component_region, markers_needed, too_few_markers
-from . import backups, blend_data
+from . import backups, blend_data, provenance
 from . import regions as regions_ops
 from .base import (
     ModelError,
@@ -113,6 +114,10 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
         raise ModelError(f"Take '{coll.name}' has no frames")
     positions = read_take_positions(coll, markers, frames)
     modelled = [labels.index(label) for members in by_region.values() for label in members]
+    unseen = validation.never_seen(positions, labels, modelled)
+    if unseen:
+        raise ModelError(f"Marker(s) {label_list(unseen)} of take '{coll.name}' have no sample in any frame: "
+                         f"take them out of their region (Regions panel: None) or fill them, then build again")
     fit = planning.fit_frames(positions, modelled)
     n_gaps = fit.n_gaps
     if n_gaps and not skip_gaps:
@@ -161,6 +166,7 @@ def write_model_object(context, name: str, model: OrthoBlendshapeModel, take, pa
                               slider_min=-planning.SLIDER_RANGE, slider_max=planning.SLIDER_RANGE)
     blend_data.store_arrays(obj, schema.MODEL_KEY, model.to_dict())
     obj[schema.TOKEN_KEY] = uuid.uuid4().hex
+    schema.model_ref(obj)                   # its identity: kept by rebuilds and renames
     obj[schema.MODEL_TAKE_KEY] = take.name
     if parent is not None:
         obj.parent = parent
@@ -257,6 +263,11 @@ def plan_projection(context, take_name: str, model_name: str) -> ProjectionPlan:
     coll = find_take(context, take_name)
     markers = take_markers(coll)
     labels = [schema.marker_label(marker) for marker in markers]
+    try:
+        unique_labels(labels, f"take '{coll.name}'")
+    except ValueError as error:
+        raise ModelError(f"Cannot project: {error} (a marker linked into the take twice? Unlink the copy: "
+                         f"Object > Collection > Remove from Collection)") from error
     missing = [label for label in model.model_labels if label not in labels]
     if missing:
         raise ModelError(f"Take '{coll.name}' lacks {len(missing)} marker(s) the model '{obj.name}' needs: "
@@ -300,6 +311,8 @@ def write_projection(plan: ProjectionPlan) -> None:
         "frames": frames, "valid": valid, "weights": np.where(valid[:, None], projection.written, 0.0)})
     obj[schema.PROJECTION_TOKEN_KEY] = str(obj[schema.TOKEN_KEY])
     obj[schema.PROJECTION_TAKE_KEY] = coll.name
+    obj[schema.PROJECTION_TAKE_ID_KEY] = schema.take_ref(coll)     # found again after a rename
+    provenance.record_projection(obj, coll)
 
 
 
