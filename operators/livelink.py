@@ -169,8 +169,7 @@ def plan_export(context, character: str) -> tuple[np.ndarray, int, np.ndarray]:
 
 
 class EXPORT_ANIM_OT_livelink_csv(OrthoFaceOperator, bpy.types.Operator, ExportHelper):
-    """Write a character's ARKit shape-key animation as a Live Link Face CSV (the app's form), for Unreal, Unity
-    or the phone's tools"""
+    """Write a character's ARKit shape-key animation as a Live Link Face CSV (for Unreal, Unity or the phone)"""
     bl_idname = "export_anim.livelink_csv"
     bl_label = "Export Live Link Face CSV"
     bl_options = {'REGISTER'}

@@ -149,6 +149,10 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     positions, labels = positions[:, present], [labels[i] for i in present]
     to_mesh = np.linalg.inv(np.asarray(obj.matrix_world, dtype=np.float64)) @ np.asarray(model_obj.matrix_world)
     local = positions @ to_mesh[:3, :3].T + to_mesh[:3, 3]
+    if rest_frame < 0 and schema.NEUTRAL_FRAME_KEY in model_obj:    # Set Neutral Frame chose the actor's rest
+        at = np.flatnonzero(np.abs(np.asarray(frames, dtype=np.float64) - float(model_obj[schema.NEUTRAL_FRAME_KEY]))
+                            < 1e-3)
+        rest_frame = int(at[0]) if at.size else rest_frame
     rest_index = _rest_frame(local, rest_frame)
     basis, deltas = shape_deltas(obj, mapping.shapes)
     all_triangles = bind_ops.mesh_triangles(obj.data)
@@ -287,8 +291,7 @@ def residual_text(residual_mm: dict) -> str:
 # Operators
 
 class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Solve the take as it is now (edits and propagation included) for a character's own ARKit shape keys and
-    key them on the character (the previous curves are kept as a backup)"""
+    """Key a character's ARKit shape keys from the take as it is now, edits included (a backup is kept)"""
     bl_idname = "orthoface.retarget"
     bl_label = "Retarget"
     bl_options = {'REGISTER', 'UNDO'}
@@ -309,7 +312,8 @@ class ORTHOFACE_OT_retarget(OrthoFaceOperator, ModelProperty, bpy.types.Operator
                                    "import through the sample face) or one that never rests")),
         description="Which neutral face the markers' motion is measured from")
     rest_frame: IntProperty(name="Rest Sample", default=-1, min=-1,
-                            description="Sample index of the actor's neutral face (-1: the first complete sample)")
+                            description="Sample index of the actor's neutral face (-1: the model's neutral frame if "
+                                        "Set Neutral Frame chose one, else the first complete sample)")
     alignment: EnumProperty(name="Alignment", items=bind_ops._ALIGNMENTS, default='AUTO',
                             description="How the markers are put on the character (as Bind Face Mesh does)")
     alignment_mapping: StringProperty(name="Alignment Mapping", default="", subtype='FILE_PATH',

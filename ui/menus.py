@@ -54,7 +54,8 @@ STEPS = (
                  ("orthoface.show_comparison", None),
                  ("orthoface.hide_comparison", "Remove Comparison"), ("orthoface.render_preview", None)]),
     ("Output", [("orthoface.bake_markers", None), ("export_anim.facial_mocap", "Export Facial Mocap..."),
-                ("orthoface.write_report", None)]),
+                ("orthoface.write_report", None), ("orthoface.retarget", "Retarget onto a Character..."),
+                ("export_anim.livelink_csv", "Export Live Link Face CSV...")]),
 )
 #: The Graph Editor's OrthoFace menu: the weight-curve tools.
 GRAPH_STEPS = (

@@ -1,6 +1,8 @@
 """The animator's tools in Blender: the first edit is smooth with the defaults, a neutral frame is slider 0, Flip
 Sign and Mirror Edit, Show Original, Solo Region, Import Demo Take and the Take picker."""
 
+import json
+
 import bpy
 import numpy as np
 import pytest
@@ -324,3 +326,16 @@ def test_mirror_edit_on_fitted_control_curves(demo, run_op, blend_data, schema):
     # span's end keys reach into the next segments: measured 0.59 mm on the demo face, bounded here by twice
     # the fit's 0.5 mm tolerance.
     assert outside_mm <= 1.0, outside_mm
+
+
+def test_retargeting_starts_from_the_neutral_frame(demo, run_op):
+    """Retarget's default rest sample is the neutral frame Set Neutral Frame chose (else the first complete one)."""
+    obj, _ = demo
+    assert run_op(bpy.ops.orthoface.add_sample_face).finished
+    character = bpy.data.objects[addon_module("operators.sample_face").SAMPLE_FACE_NAME]
+    retarget = addon_module("operators.retarget")
+    before = retarget.plan_retarget(bpy.context, obj.name, character.name)
+    assert run_op(bpy.ops.orthoface.set_neutral_frame, frame=FRAME).finished
+    after = retarget.plan_retarget(bpy.context, obj.name, character.name)
+    rest_before, rest_after = (json.loads(plan.settings)["rest"][1] for plan in (before, after))
+    assert int(np.flatnonzero(np.asarray(after.frames) == FRAME)[0]) == rest_after != rest_before

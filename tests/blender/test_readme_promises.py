@@ -18,7 +18,7 @@ PROMISES = {
         "test_trust.py::test_a_rebuild_keeps_the_model_id",
         "test_trust.py::test_renaming_the_model_keeps_its_bound_face",
         "test_trust.py::test_a_renamed_take_is_still_the_projected_one"],
-    "*Restore Weights Backup* (Output panel)": [
+    "*Restore Weights Backup* (Model panel)": [
         "test_live.py::test_project_and_build_again_keep_a_backup_and_restore_brings_the_edits_back"],
     "A refused edit (of a locked region": [
         "test_live.py::test_a_refused_locked_edit_keeps_live_mode_on_and_other_edits_propagate",

@@ -28,6 +28,7 @@ def projected(scene, run_op, core, tmp_path):
     assert run_op(bpy.ops.orthoface.build_model, take=coll.name).finished
     obj = bpy.data.objects[f"{coll.name} Model"]
     assert run_op(bpy.ops.orthoface.project_take, take=coll.name, model=obj.name).finished
+    obj.orthoface.edit_falloff = 0          # the edited span is counted exactly: no falloff
     return obj
 
 
