@@ -309,7 +309,7 @@ def _region_items(self, context):
 
 
 class ORTHOFACE_OT_set_neutral_frame(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Make a frame's captured pose the model's rest pose: every slider reads 0 on that frame"""
+    """Make a frame's captured pose the model's rest pose (and Retarget's): every slider reads 0 on that frame"""
     bl_idname = "orthoface.set_neutral_frame"
     bl_label = "Set Neutral Frame"
     bl_options = {'REGISTER', 'UNDO'}
