@@ -83,7 +83,9 @@ def decode_array(name: str, entry: Mapping) -> np.ndarray:
                 raise CodecError(f"stored array {name!r} should hold a list of strings")
             array = np.array([str(s) for s in data], dtype=str)
         else:
-            array = np.asarray(data, dtype=_DTYPES[kind]).ravel() if len(data) else \
+            # A copy, never a view: a Blender ID-property array lends numpy its own memory (buffer protocol),
+            # which undo and file loads free while a decoded model is still cached.
+            array = np.array(data, dtype=_DTYPES[kind], copy=True).ravel() if len(data) else \
                 np.zeros(0, dtype=_DTYPES[kind])
     except (TypeError, ValueError) as error:
         raise CodecError(f"stored array {name!r} has values that are not {kind!r}: {error}") from None

@@ -172,3 +172,14 @@ def test_the_decoded_model_cache_does_not_grow_with_file_loads(saved, run_op, sc
         bpy.ops.wm.open_mainfile(filepath=str(path))
         model_ops.get_model(bpy.data.objects[model_name])
     assert len(addon_module("operators.model_data")._CACHE) == 1
+
+
+def test_decoded_arrays_are_copies_not_views_of_blender_memory(scene, blend_data):
+    """A decoded array must not borrow the ID property's memory: undo and file loads free it under a cached model."""
+    holder = bpy.data.objects.new("holder", None)
+    scene.collection.objects.link(holder)
+    blend_data.store_arrays(holder, "orthoface_test", {"values": np.arange(6, dtype=np.float64).reshape(2, 3)})
+    decoded = blend_data.load_arrays(holder, "orthoface_test")["values"]
+    holder["orthoface_test"]["values"]["data"][0] = 42.0         # what the stored memory now holds
+    assert blend_data.load_arrays(holder, "orthoface_test")["values"][0, 0] == 42.0
+    assert decoded[0, 0] == 0.0
