@@ -36,8 +36,9 @@ class BakePlan:
     n_clamped: int = 0      # curve values past their slider range: baked as the viewport shows them, clamped
 
 
-def plan_bake(context, model_name: str, name: str) -> BakePlan:
-    """Evaluate the model's animation into marker positions; changes nothing. Raises ModelError."""
+def plan_bake(context, model_name: str, name: str, refused: str = "Bake refused: ") -> BakePlan:
+    """Evaluate the model's animation into marker positions; changes nothing. Raises ModelError whose message
+    starts with ``refused`` (the operator the user pressed)."""
     obj = find_model_object(context, model_name)
     model = model_data.get_model(obj)
     data = model_data.checked_stored(obj, schema.PROJECTION_KEY, storage.check_projection, model) \
@@ -49,7 +50,7 @@ def plan_bake(context, model_name: str, name: str) -> BakePlan:
     # What Blender plays (operators/playback.py): modifiers, mutes and slider ranges evaluated; NLA, drivers and
     # non-finite values refused.
     played = playback.played_values(obj, model_data.model_key(obj), model.names, frames[valid],
-                                    what="Bake refused: ")
+                                    what=refused)
     shown = np.zeros((frames.size, model.n_components))
     shown[valid] = played.values
     n_clamped = played.n_clamped

@@ -140,7 +140,7 @@ def plan_retarget(context, model_name: str, character: str, mapping_path: str = 
     """``rest``: ``'TAKE'``: the markers' rest is the take's rest sample (``rest_frame``, -1: the first complete
     one), for an actor who starts neutral; ``'CHARACTER'``: the character's own neutral surface at the markers,
     for a take made from this face (a Live Link import through the sample face) or one that never rests."""
-    bake = bake_ops.plan_bake(context, model_name, "")
+    bake = bake_ops.plan_bake(context, model_name, "", refused="Retarget refused: ")
     obj = character_object(character)
     mapping = character_mapping(obj, mapping_path)
     model_obj, model = bake.obj, bake.model

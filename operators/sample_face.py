@@ -50,6 +50,10 @@ class ORTHOFACE_OT_add_sample_face(OrthoFaceOperator, bpy.types.Operator):
             obj = add_sample_face(context)
         except ValueError as error:                                  # a damaged data/ict_face.npz
             raise PreviewError(str(error)) from error
+        for selected in context.selected_objects:                    # as Blender's own Add operators leave it
+            selected.select_set(False)
+        obj.select_set(True)
+        context.view_layer.objects.active = obj
         self.report({'INFO'}, f"Added '{obj.name}': {len(obj.data.vertices):,} vertices, "
                               f"{len(obj.data.shape_keys.key_blocks) - 1} ARKit shape keys ({sample_face.ATTRIBUTION})")
         return {'FINISHED'}

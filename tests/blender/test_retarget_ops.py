@@ -279,3 +279,14 @@ def test_the_whole_loop_on_a_livelink_take_gives_the_recording_back(scene, run_o
     truth = recording.weights[:, core.retarget.ARKIT_NAMES.index("jawOpen")]
     error = np.abs(values - truth)
     assert error.mean() < 0.04 and error.max() < 0.12
+
+
+def test_a_refused_retarget_names_retarget_not_bake(projected, character, run_op, blend_data):
+    """The what-plays refusal comes through Bake's reader; the animator pressed Retarget, and the message says so."""
+    model = addon_module("operators.model_data").get_model(projected)
+    fcurve = blend_data.find_fcurve(projected.data.shape_keys, blend_data.shape_key_data_path(model.names[0]))
+    fcurve.keyframe_points[5].co = (fcurve.keyframe_points[5].co[0], float("nan"))
+    out = run_op(bpy.ops.orthoface.retarget, model=projected.name, character=character.name)
+    assert not out.finished
+    errors = " ".join(out.messages("ERROR"))
+    assert errors.startswith("Retarget refused") and "Bake" not in errors and "NaN" in errors, errors

@@ -11,6 +11,7 @@ def test_add_sample_face_is_an_arkit_character_in_metres_facing_minus_y(scene, r
     assert out.finished, out
     assert any("MIT" in m and "ARKit shape keys" in m for m in out.messages("INFO"))
     obj = bpy.data.objects["Sample Face"]
+    assert bpy.context.view_layer.objects.active == obj and obj.select_get()     # as Blender's Add operators do
     face = core.sample_face.load_sample_face()
     names = [b.name for b in obj.data.shape_keys.key_blocks]
     assert names == ["Basis", *face.expression_names] and len(names) == 52
