@@ -29,14 +29,13 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .mocap import write_atomically
 from .retarget import ARKIT_NAMES
 
 #: The app's column order after Timecode and BlendShapeCount (it writes JawRight before JawLeft, MouthRight
@@ -296,13 +295,4 @@ def write(path, weights, rate: float, *, head=None, eyes=None, samples=None, sta
     for sample, row in zip(samples, table, strict=True):
         timecode = format_timecode(start_seconds + int(sample) / rate, int(rate))
         lines.append(f"{timecode},{count}," + ",".join(f"{v:.9g}" for v in row))
-    directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(dir=directory, suffix=".csv.tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8", newline="") as out:
-            out.write("\n".join(lines) + "\n")
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    write_atomically(path, [("\n".join(lines) + "\n").encode("utf-8")])   # the user's umask, never half a file

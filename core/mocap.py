@@ -291,9 +291,11 @@ def _umask() -> int:
     return mask
 
 
-def _write_atomically(path, pieces) -> None:
+def write_atomically(path, pieces) -> None:
     """Write byte pieces to a temporary file beside ``path``, then rename it: never a half-written file."""
     path = Path(path)
+    if not path.parent.is_dir():        # named here: mkstemp's own error names a random temporary file
+        raise FileNotFoundError(f"the folder {path.parent} does not exist")
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         # mkstemp makes the file 0600; the written file gets what open() would give it: 0666 less the umask.
@@ -715,7 +717,7 @@ def write_c3d(take: Take, path, units: str = "mm", processor: str = "intel", poi
                          min(take.first_frame + take.n_frames - 1, 0xFFFF), 0,
                          _c3d_float_bytes(point_scale, processor), data_block, 0,
                          _c3d_float_bytes(take.rate, processor)).ljust(C3D_BLOCK, b"\0")
-    _write_atomically(path, [header, parameters, data, bytes(-len(data) % C3D_BLOCK)])
+    write_atomically(path, [header, parameters, data, bytes(-len(data) % C3D_BLOCK)])
 
 
 def _c3d_point_block(take: Take, units: str, processor: str, point_scale: float) -> np.ndarray:

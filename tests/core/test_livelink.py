@@ -1,5 +1,7 @@
 """core.livelink: both Live Link Face CSV forms, rate inference, dropped frames, refusals, and the writer."""
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -170,3 +172,13 @@ def test_any_damaged_csv_is_read_or_refused_with_a_format_error(tmp_path_factory
         assert str(error).startswith(str(path))
     else:
         assert take.weights.shape[1] == 52 and np.isfinite(take.weights).all() and take.samples[0] == 0
+
+
+def test_writer_gives_the_users_umask_and_names_a_missing_folder(tmp_path):
+    livelink.write(tmp_path / "out.csv", np.zeros((3, 52)), 60)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert (tmp_path / "out.csv").stat().st_mode & 0o777 == 0o666 & ~mask     # not mkstemp's 0600
+    with pytest.raises(FileNotFoundError, match=f"the folder {tmp_path / 'missing'} does not exist"):
+        livelink.write(tmp_path / "missing" / "out.csv", np.zeros((3, 52)), 60)
+    assert list(tmp_path.iterdir()) == [tmp_path / "out.csv"]
