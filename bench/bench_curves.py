@@ -24,14 +24,11 @@ TARGET_SECONDS = 5.0            # 30 curves x 100,000 frames
 SYNTH_FRAMES = 100_000
 
 
-def region_metrics(model) -> dict:
-    """Per region: (its component columns, its (C, M, 3) mm-per-slider-unit metric)."""
-    sigma = model.standard_deviations
-    out = {}
-    for region in model.region_names:
-        comps, cols = model.region_components[region], model.region_columns[region]
-        out[region] = (comps, catmull_rom.marker_metric(model.basis[np.ix_(comps, cols)], sigma[comps]))
-    return out
+def region_metrics(model, tolerance, naturalness_distance=catmull_rom.NATURALNESS_DISTANCE) -> dict:
+    """Per region: (its component columns, the metric Fit Curves fits it with at ``tolerance`` mm: markers, and
+    the naturalness bound unless ``naturalness_distance`` is None)."""
+    return {region: catmull_rom.region_fit_metric(model, region, tolerance, naturalness_distance)
+            for region in model.region_names}
 
 
 def fit_take(model, metrics, values, tolerance, fitter, **options):
@@ -43,14 +40,20 @@ def fit_take(model, metrics, values, tolerance, fitter, **options):
     return fits, time.perf_counter() - start
 
 
-def measured_error_mm(model, metrics, values, fits, parameterisation) -> float:
-    """Largest marker displacement (mm) of the fitted curves against ``values``, through ``model.reconstruct``."""
+def _fitted_values(metrics, values, fits, parameterisation=catmull_rom.DEFAULT_PARAMETERISATION) -> np.ndarray:
+    """(F, K) slider values of the fitted curves (float32 keys, as Blender stores them), ``values`` elsewhere."""
     frames = np.arange(values.shape[0], dtype=np.float64)
     fitted = values.copy()
     for region, (comps, _) in metrics.items():
         for c, curve in zip(comps, fits[region].curves, strict=True):
             fitted[:, c] = catmull_rom.evaluate(curve.key_frames, curve.key_values.astype(np.float32), frames,
                                                 parameterisation)
+    return fitted
+
+
+def measured_error_mm(model, metrics, values, fits, parameterisation) -> float:
+    """Largest marker displacement (mm) of the fitted curves against ``values``, through ``model.reconstruct``."""
+    fitted = _fitted_values(metrics, values, fits, parameterisation)
     moved = model.reconstruct(model.values_to_weights(fitted)) - model.reconstruct(model.values_to_weights(values))
     return float(np.linalg.norm(moved, axis=-1).max() * 1e3)
 
@@ -106,6 +109,47 @@ def _reduction_rows(label, model, metrics, takes_values, tolerance, target=None)
     ]
 
 
+def _naturalness_rows(label, model, takes_values, tolerance=0.5) -> list[Row]:
+    """Frames over the model's naturalness threshold: the dense curves, the fit in mm alone, and the fit with
+    the naturalness bound (the default), with their key reductions: what the bound costs and buys."""
+    threshold = model.naturalness_threshold
+
+    def over(values):
+        return int((model.naturalness(model.values_to_weights(values)) > threshold).sum())
+
+    dense_over = sum(over(v) for v in takes_values)
+    n_frames = sum(v.shape[0] for v in takes_values)
+    rows = []
+    for name, distance in (("mm alone", None), ("mm and naturalness (default)", catmull_rom.NATURALNESS_DISTANCE)):
+        metrics = region_metrics(model, tolerance, distance)
+        keys, fitted_over, rise = 0, 0, 0.0
+        for values in takes_values:
+            fits, _ = fit_take(model, metrics, values, tolerance, catmull_rom.fit_region)
+            keys += _keys(fits)
+            fitted = _fitted_values(metrics, values, fits)
+            fitted_over += over(fitted)
+            rise = max(rise, float((model.naturalness(model.values_to_weights(fitted))
+                                    - model.naturalness(model.values_to_weights(values))).max()))
+        flag = " **OVER TARGET**" if distance is not None and fitted_over > dense_over else ""
+        rows.append(Row(f"{label}, {tolerance:g} mm, fit in {name}: frames over the naturalness threshold",
+                        fitted_over, dense_over, "frames",
+                        note=f"of {n_frames:,}; baseline: the dense curves; threshold {threshold:.2f}; largest rise "
+                             f"of a frame's distance {rise:.2f}; {sum(v.size for v in takes_values) / keys:.1f}x "
+                             f"fewer keys{flag}"))
+    return rows
+
+
+def bench_demo_face() -> list[Row]:
+    """The demo's face (bench/demo.py: 20 s at 120 Hz): its Gaussian is tight where the upper lip follows the
+    jaw, which is what the naturalness bound is for."""
+    take = core.synth.demo_take(seconds=20.0, rate=120.0)
+    reference = [take.labels.index(label) for label in take.reference_labels]
+    stable = core.stabilize.remove_rigid_motion(take.positions, reference).positions
+    regions = core.regions.auto_assign(take.labels, np.nanmean(stable, axis=0)).region_map()
+    model = OrthoBlendshapeModel.fit(stable, take.labels, regions)
+    return _naturalness_rows("demo face", model, [model.weights_to_values(model.project(stable, take.labels))])
+
+
 def _animface():
     paths = [SHARED_DATA / "animface" / name for name in ANIMFACE]
     if not all(path.exists() for path in paths):
@@ -123,11 +167,12 @@ def bench_shared_takes() -> list[Row]:
         print(f"\n(curves benchmark on the shared takes skipped: {SHARED_DATA / 'animface'} not found)")
         return []
     model, values = loaded
-    metrics = region_metrics(model)
     rows = []
     for tolerance in TOLERANCES_MM:
-        rows += _reduction_rows("AnimFace takes", model, metrics, values, tolerance,
+        rows += _reduction_rows("AnimFace takes", model, region_metrics(model, tolerance), values, tolerance,
                                 TARGET_REDUCTION if tolerance == 0.5 else None)
+    rows += _naturalness_rows("AnimFace takes", model, values)
+    metrics, markers_only = region_metrics(model, 0.5), region_metrics(model, 0.5, None)
     # The choices behind the defaults, at 0.5 mm: parameterisation, least squares, joint key times.
     dense = sum(v.size for v in values)
     variants = [(name, {"parameterisation": name}) for name in catmull_rom.PARAMETERISATIONS]
@@ -139,7 +184,7 @@ def bench_shared_takes() -> list[Row]:
         for take_values in values:
             fits, t = fit_take(model, metrics, take_values, 0.5, catmull_rom.fit_region, **options)
             keys, seconds = keys + _keys(fits), seconds + t
-            overshoot = max(overshoot, overshoot_mm(fits, metrics, parameterisation))
+            overshoot = max(overshoot, overshoot_mm(fits, markers_only, parameterisation))
         default = " (default)" if name == catmull_rom.DEFAULT_PARAMETERISATION else ""
         rows.append(Row(f"AnimFace 0.5 mm, {name}{default}: key reduction", dense / keys, None, "x",
                         note=f"{keys:,} keys; fit {seconds:.2f} s; largest unasked-for overshoot {overshoot:.3f} mm"))
@@ -152,10 +197,10 @@ def bench_synthetic() -> list[Row]:
     stable = core.stabilize.remove_rigid_motion(take.positions, reference).positions
     model = OrthoBlendshapeModel.fit(stable, take.labels, take.regions)
     values = model.weights_to_values(model.project(stable, take.labels))
-    metrics = region_metrics(model)
-    one_region = {"jaw": metrics["jaw"]}
     rows = []
     for tolerance in TOLERANCES_MM:
+        metrics = region_metrics(model, tolerance)
+        one_region = {"jaw": metrics["jaw"]}
         fits, seconds = fit_take(model, metrics, values, tolerance, catmull_rom.fit_region)
         worst = measured_error_mm(model, metrics, values, fits, catmull_rom.DEFAULT_PARAMETERISATION)
         over = seconds > TARGET_SECONDS or worst > tolerance + 1e-6
@@ -236,6 +281,7 @@ def main(argv=None):
     if not only_blender:
         print_table("Curves: Catmull-Rom control keys on the AnimFace takes (ours vs naive greedy)",
                     bench_shared_takes())
+        print_table("Curves: the fit and the naturalness, demo face (2,400 frames)", bench_demo_face())
         print_table("Curves: 30 curves x 100,000 frames (synthetic demo face, seed 3)", bench_synthetic())
     print_table("Curves: in Blender (headless)", bench_blender())
 

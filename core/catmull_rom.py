@@ -45,6 +45,10 @@ COARSE_STEPS = (48, 12, 3)
 MIN_FRAMES_PER_STEP = 256
 # Keys on every third frame: their handles then sit on whole frames (see fit_region).
 KEY_STEP = 3.0
+# The most the fit may change a frame's naturalness (Mahalanobis distance) through one region's curves (see
+# naturalness_metric; measured in bench/bench_curves.py: at 1.0 no more fitted frames than dense ones go over the
+# threshold, on the AnimFace takes and on the demo face).
+NATURALNESS_DISTANCE = 1.0
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -256,6 +260,50 @@ def marker_metric(basis_rows, sigma, *, units_per_mm: float = 1e-3) -> np.ndarra
     if rows.ndim != 2 or rows.shape[1] % 3 or rows.shape[0] != sigma.size:
         raise ValueError(f"basis rows must be (C, 3*M) with C = {sigma.size} sigmas, got shape {rows.shape}")
     return (rows * (sigma[:, None] / units_per_mm)).reshape(rows.shape[0], -1, 3)
+
+
+def naturalness_metric(whitening_rows, tolerance: float, distance: float) -> np.ndarray:
+    """(C, P, 3) pseudo-markers to append to a region's :func:`marker_metric` (axis 1) so that a fit within
+    ``tolerance`` mm also moves the model's naturalness (Mahalanobis distance) of every frame by at most
+    ``distance`` through this region's curves.
+
+    ``whitening_rows``: the region's (C, r) rows of the model's whitening in slider units (σ_c · W[c]), so the
+    region's curve errors δ (F, C) contribute ``|δ @ rows|`` to the distance of the frame's error. That norm is
+    ``sqrt(δ G δᵀ)`` with G = rows rowsᵀ (C × C) = L Lᵀ; the columns of L, three per pseudo-marker, give each
+    pseudo-marker a 3-vector as the fit measures markers. With C ≤ 3 one pseudo-marker is the norm exactly;
+    with more, P = ⌈C/3⌉ of them scaled by √P, whose largest is then at least the norm (a bound, not less).
+
+    **Why the fit needs it.** A tolerance in mm alone lets the fit err most along directions that move markers
+    little, and the model's Gaussian can be tight exactly there: on the demo face the upper lip's and the jaw's
+    first components correlate at 0.9999, so a 0.2 σ error in one region breaks a correlation the training
+    motion never broke, and 467 of 2,400 fitted frames went over the naturalness threshold.
+    """
+    rows = np.asarray(whitening_rows, dtype=np.float64)
+    if rows.ndim != 2:
+        raise ValueError(f"whitening rows must be (C, r), got shape {rows.shape}")
+    if not (float(tolerance) > 0 and float(distance) > 0):
+        raise ValueError(f"tolerance ({tolerance}) and distance ({distance}) must be positive")
+    eigenvalues, vectors = np.linalg.eigh(rows @ rows.T)
+    factor = vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))          # factor @ factor.T == rows @ rows.T
+    n_curves = rows.shape[0]
+    pseudo = -(-n_curves // 3)
+    factor = np.pad(factor, ((0, 0), (0, 3 * pseudo - n_curves))) * np.sqrt(pseudo)
+    return factor.reshape(n_curves, pseudo, 3) * (float(tolerance) / float(distance))
+
+
+def region_fit_metric(model, region: str, tolerance: float,
+                      naturalness_distance: float | None = NATURALNESS_DISTANCE) -> tuple[np.ndarray, np.ndarray]:
+    """(component columns, (C, M + P, 3) metric) with which *Fit Curves* and the live refit fit ``region`` of
+    ``model`` (an :class:`~core.model.OrthoBlendshapeModel`) at ``tolerance`` mm: the region's markers
+    (:func:`marker_metric`) and, unless ``naturalness_distance`` is None, the pseudo-markers of
+    :func:`naturalness_metric` that bound the fit's change of each frame's naturalness through this region."""
+    comps, cols = model.region_components[region], model.region_columns[region]
+    sigma = model.standard_deviations[comps]
+    metric = marker_metric(model.basis[np.ix_(comps, cols)], sigma)
+    if naturalness_distance is None:
+        return comps, metric
+    rows = sigma[:, None] * model.naturalness_whitening[comps]
+    return comps, np.concatenate([metric, naturalness_metric(rows, tolerance, naturalness_distance)], axis=1)
 
 
 def marker_error(delta_values, metric) -> np.ndarray:

@@ -427,11 +427,17 @@ class OrthoBlendshapeModel:
         Compare with ``naturalness_threshold``. Directions the training take never moved in are left out (a
         pseudo-inverse), so a degenerate component cannot blow the distance up."""
         frames, single = self._check_weights(weights, "weights")
+        distance = np.linalg.norm(frames @ self.naturalness_whitening, axis=1)
+        return distance[0] if single else distance
+
+    @property
+    def naturalness_whitening(self) -> np.ndarray:
+        """(K, r) matrix W with :meth:`naturalness` = ``|weights @ W|`` (the curve fit bounds its error in it)."""
+        self._require_fitted()
         whitening = self._operator_cache.get("whitening")
         if whitening is None:
             whitening = self._operator_cache["whitening"] = _whitening(self.weight_covariance)
-        distance = np.linalg.norm(frames @ whitening, axis=1)
-        return distance[0] if single else distance
+        return whitening
 
     @property
     def statistics_note(self) -> str | None:

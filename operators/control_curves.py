@@ -45,10 +45,6 @@ PARAMETERISATION = catmull_rom.DEFAULT_PARAMETERISATION
 # ----------------------------------------------------------------------------------------------------------
 # What is fitted
 
-def region_metric(model, region: str) -> tuple[np.ndarray, np.ndarray]:
-    """(component columns, (C, M, 3) mm of marker displacement per slider unit) of ``region``."""
-    comps, cols = model.region_components[region], model.region_columns[region]
-    return comps, catmull_rom.marker_metric(model.basis[np.ix_(comps, cols)], model.standard_deviations[comps])
 
 
 def curve_record(obj) -> dict:
@@ -58,7 +54,9 @@ def curve_record(obj) -> dict:
         return {}
     return {"regions": [str(r) for r in record.get("regions", [])], "tolerance": float(record.get("tolerance", 0)),
             "dense_keys": int(record.get("dense_keys", 0)), "control_keys": int(record.get("control_keys", 0)),
-            "backup": str(record.get("backup", ""))}
+            "backup": str(record.get("backup", "")),
+            # Records written before the bound existed: the live refit uses the default bound.
+            "naturalness": float(record.get("naturalness", catmull_rom.NATURALNESS_DISTANCE))}
 
 
 def fitted_regions(obj) -> list[str]:
@@ -68,7 +66,7 @@ def fitted_regions(obj) -> list[str]:
 
 def _write_record(obj, **fields) -> None:
     record = curve_record(obj) or {"regions": [], "tolerance": 0.0, "dense_keys": 0, "control_keys": 0,
-                                   "backup": ""}
+                                   "backup": "", "naturalness": catmull_rom.NATURALNESS_DISTANCE}
     record.update(fields)
     record["projection_token"] = str(obj.get(schema.PROJECTION_TOKEN_KEY, ""))
     obj[schema.CURVES_KEY] = record
@@ -152,14 +150,18 @@ class FitPlan:
     regions: list
     fits: dict                    # region -> core.catmull_rom.RegionFit
     dense_keys: int
+    marker_errors: dict           # region -> largest marker displacement (mm) of its fit
+    naturalness: float            # the naturalness bound fitted with (0: none)
 
     @property
     def control_keys(self) -> int:
         return sum(fit.n_keys for fit in self.fits.values())
 
 
-def plan_fit(context, model_name: str, tolerance: float, regions: str = 'ALL') -> FitPlan:
-    """Fit control keys to the chosen regions' current curves; changes nothing. Raises ModelError."""
+def plan_fit(context, model_name: str, tolerance: float, regions: str = 'ALL',
+             naturalness: float = catmull_rom.NATURALNESS_DISTANCE) -> FitPlan:
+    """Fit control keys to the chosen regions' current curves (``naturalness``: the bound of
+    :func:`core.catmull_rom.naturalness_metric`, 0 for none); changes nothing. Raises ModelError."""
     ctx = read_curves_context(context, model_name)
     model = ctx.model
     chosen = model.region_names if regions == 'ALL' else selected_regions(model, ctx.key)
@@ -172,18 +174,23 @@ def plan_fit(context, model_name: str, tolerance: float, regions: str = 'ALL') -
     values = ctx.values[ctx.valid]
     if not np.isfinite(values).all():
         raise ModelError("Some shape-key curves have no value on some frames: run Project Take again")
-    fits = {}
+    fits, marker_errors = {}, {}
     with Progress(context, "Fit Curves", len(chosen)) as progress:
         for i, region in enumerate(chosen):
             progress.step(i, region)
-            comps, metric = region_metric(model, region)
+            comps, metric = catmull_rom.region_fit_metric(model, region, tolerance, naturalness or None)
             try:
-                fits[region] = catmull_rom.fit_region(frames, values[:, comps], metric, tolerance,
-                                                      parameterisation=PARAMETERISATION)
+                fits[region] = fit = catmull_rom.fit_region(frames, values[:, comps], metric, tolerance,
+                                                            parameterisation=PARAMETERISATION)
             except ValueError as error:
                 raise ModelError(f"Cannot fit the {region} curves: {error}") from error
+            # The fit's own max_error counts the naturalness pseudo-markers too: the markers' alone, for the report.
+            fitted = np.column_stack([catmull_rom.evaluate(curve.key_frames, curve.key_values, frames, PARAMETERISATION)
+                                      for curve in fit.curves])
+            marker_errors[region] = float(catmull_rom.marker_error(
+                fitted - values[:, comps], catmull_rom.region_fit_metric(model, region, tolerance, None)[1]).max())
     dense = key_count(ctx.key, [model.names[c] for c in _columns(model, chosen)])
-    return FitPlan(ctx, chosen, fits, dense)
+    return FitPlan(ctx, chosen, fits, dense, marker_errors, float(naturalness))
 
 
 def write_fit(plan: FitPlan, tolerance: float) -> str:
@@ -197,7 +204,8 @@ def write_fit(plan: FitPlan, tolerance: float) -> str:
     regions = sorted(set(fitted_regions(ctx.obj)) | set(plan.regions), key=model.region_names.index)
     columns = _columns(model, regions)
     # Dense: what Bake Curves gives back (one key per frame without a gap on every fitted curve).
-    _write_record(ctx.obj, regions=regions, tolerance=float(tolerance), backup=backup or "",
+    _write_record(ctx.obj, regions=regions, tolerance=float(tolerance), naturalness=plan.naturalness,
+                  backup=backup or "",
                   dense_keys=int(columns.size * ctx.valid.sum()),
                   control_keys=key_count(ctx.key, [model.names[c] for c in columns]))
     return backup or ""
@@ -224,13 +232,18 @@ class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
     regions: EnumProperty(name="Regions", default='ALL', items=[
         ('ALL', "All", "Fit every region's curves"),
         ('SELECTED', "Selected", "Fit the regions with a selected shape-key channel in the Graph Editor")])
+    naturalness: FloatProperty(name="Naturalness Bound", default=catmull_rom.NATURALNESS_DISTANCE, min=0.0,
+                               max=100.0, description="The most the control keys may change a frame's "
+                               "naturalness (the distance live mode warns by) through one region's curves. 0: no "
+                               "bound, fewer keys, but on a face whose regions move in lockstep frames can leave "
+                               "the training motion")
 
     @classmethod
     def poll(cls, context):
         return projected_model_poll(cls, context)
 
     def run(self, context):
-        plan = plan_fit(context, self.model, self.tolerance, self.regions)
+        plan = plan_fit(context, self.model, self.tolerance, self.regions, self.naturalness)
         refitted = [r for r in plan.regions if r in fitted_regions(plan.ctx.obj)]
         backup = write_fit(plan, self.tolerance)
         if refitted:
@@ -241,7 +254,7 @@ class ORTHOFACE_OT_fit_curves(OrthoFaceOperator, ModelProperty, bpy.types.Operat
         if short:
             self.report({'WARNING'}, f"{', '.join(short)}: float32 keys cannot hold the curves within the "
                                      f"tolerance; every sample keyed where it could not")
-        worst = max(fit.max_error for fit in plan.fits.values())
+        worst = max(plan.marker_errors.values())
         ratio = plan.dense_keys / max(plan.control_keys, 1)
         self.report({'INFO'}, f"Fitted {len(plan.regions)} region(s) of '{plan.ctx.obj.name}': {plan.dense_keys:,} "
                               f"keys -> {plan.control_keys:,} ({ratio:.1f}x fewer), largest marker error "
@@ -355,7 +368,10 @@ def write_control_keys(obj, region: str, frames, values, start: float, end: floa
     caller stores its snapshot from the curves read back afterwards."""
     model = model_data.get_model(obj)
     key = model_data.model_key(obj)
-    comps, metric = region_metric(model, region)
+    record = curve_record(obj)
+    tolerance = float(tolerance or record.get("tolerance") or 0.5)
+    bound = record.get("naturalness", catmull_rom.NATURALNESS_DISTANCE)
+    comps, metric = catmull_rom.region_fit_metric(model, region, tolerance, bound or None)
     frames = np.asarray(frames, np.float64)
     span = slice(int(np.searchsorted(frames, start, side="left")), int(np.searchsorted(frames, end, side="right")))
     names = [model.names[c] for c in comps]
@@ -364,7 +380,6 @@ def write_control_keys(obj, region: str, frames, values, start: float, end: floa
     if shapes is None:
         shapes = [_key_shape(fcurve) for fcurve in fcurves]
     curves = [catmull_rom.ControlCurve(shape[0][:, 0].copy(), shape[0][:, 1].copy()) for shape in shapes]
-    tolerance = float(tolerance or curve_record(obj).get("tolerance") or 0.5)
     fit = catmull_rom.refit_span(frames, values, curves, start, end, metric, tolerance,
                                  parameterisation=PARAMETERISATION)
     spans = []

@@ -208,7 +208,7 @@ def test_propagation_hook_writes_control_keys_outside_the_span_unchanged(project
     old_keys = [blend_data.read_fcurve_keys(_fcurve(blend_data, obj, model.names[c]))[0] for c in comps]
     fit, _ = curves_ops.write_control_keys(obj, "lower_lip", frames, target, 150.0, 200.0, tolerance=0.5)
     written = _values(blend_data, obj, model, frames)[:, comps]
-    _, metric = curves_ops.region_metric(model, "lower_lip")
+    _, metric = core.catmull_rom.region_fit_metric(model, "lower_lip", 0.5)
     assert core.catmull_rom.marker_error(written - target, metric).max() <= 0.5 + 1e-6
     for c, old in zip(comps, old_keys, strict=True):
         new = blend_data.read_fcurve_keys(_fcurve(blend_data, obj, model.names[c]))[0]
@@ -364,7 +364,7 @@ def _assert_other_regions_keep_their_form(model, curves_ops, before, after, lock
             assert (~kept).sum() <= (high - low) / 3 + 1
             far = (frames < old_frames[max(first - 3, 0)]) | (frames > old_frames[min(last + 2, old_frames.size - 1)])
             np.testing.assert_array_equal(values_after[far, c], values_before[far, c])  # the curve as it was
-        _, metric = curves_ops.region_metric(model, region)
+        _, metric = curves_ops.catmull_rom.region_fit_metric(model, region, tolerance)
         error = curves_ops.catmull_rom.marker_error(values_after[:, comps] - expected[:, comps], metric)
         assert error.max() <= tolerance + 1e-3, (region, error.max())
         moved += bool(np.abs(values_after[:, comps] - values_before[:, comps]).max() > 1e-4)

@@ -275,10 +275,68 @@ def test_fit_on_the_shared_takes_holds_half_a_millimetre_with_eight_times_fewer_
     for take in takes:
         values = model.weights_to_values(model.project(take.positions, take.labels))
         frames = np.arange(values.shape[0], dtype=float)
+        # As Fit Curves fits: the markers within 0.5 mm and the naturalness bound.
         fits = {r: cr.fit_region(frames, values[:, comps], metric, 0.5)
-                for r, (comps, metric) in ((r, _metric(model, r)) for r in model.region_names)}
-        assert _marker_displacement_mm(model, values, _fitted_values(model, values, fits)) <= 0.5
+                for r, (comps, metric) in ((r, cr.region_fit_metric(model, r, 0.5)) for r in model.region_names)}
+        fitted = _fitted_values(model, values, fits)
+        assert _marker_displacement_mm(model, values, fitted) <= 0.5
         assert sum(fit.n_keys for fit in fits.values()) * 8 <= values.size
+        _assert_no_more_frames_unnatural(model, values, fitted)
+
+
+def _assert_no_more_frames_unnatural(model, values, fitted):
+    """No more fitted frames than dense ones over the naturalness threshold, and no frame's distance up by more
+    than the bound allows (at most NATURALNESS_DISTANCE per region, by the triangle inequality)."""
+    dense = model.naturalness(model.values_to_weights(values))
+    now = model.naturalness(model.values_to_weights(fitted))
+    threshold = model.naturalness_threshold
+    assert (now > threshold).sum() <= (dense > threshold).sum()
+    assert (now - dense).max() <= cr.NATURALNESS_DISTANCE * len(model.region_names)
+
+
+def test_naturalness_metric_bounds_the_change_of_the_mahalanobis_distance():
+    rng = np.random.default_rng(5)
+    for n_curves in (1, 3, 5):
+        rows = rng.normal(0, 3, (n_curves, 8))
+        metric = cr.naturalness_metric(rows, 0.5, 2.0)
+        assert metric.shape == (n_curves, -(-n_curves // 3), 3)
+        delta = rng.normal(0, 1, (200, n_curves))
+        distance = np.linalg.norm(delta @ rows, axis=1)
+        bound = cr.marker_error(delta, metric) * 2.0 / 0.5             # error within 0.5 mm <=> distance <= 2
+        if n_curves <= 3:
+            np.testing.assert_allclose(bound, distance, rtol=1e-9)       # one pseudo-marker: the norm exactly
+        else:
+            assert (bound >= distance * (1 - 1e-9)).all() and (bound <= distance * np.sqrt(2) * (1 + 1e-9)).all()
+    with pytest.raises(ValueError, match="positive"):
+        cr.naturalness_metric(np.ones((2, 2)), 0.5, 0.0)
+
+
+@pytest.fixture(scope="module")
+def demo_face():
+    """The demo's face (bench/demo.py: 20 s at 120 Hz, auto regions): its upper lip follows its jaw at 0.9999,
+    so a fit in mm alone put 467 of its 2,400 frames over the naturalness threshold."""
+    take = core.synth.demo_take(seconds=20.0, rate=120.0)
+    reference = [take.labels.index(label) for label in take.reference_labels]
+    stable = core.stabilize.remove_rigid_motion(take.positions, reference).positions
+    regions = core.regions.auto_assign(take.labels, np.nanmean(stable, axis=0)).region_map()
+    model = OrthoBlendshapeModel.fit(stable, take.labels, regions)
+    return model, model.weights_to_values(model.project(stable, take.labels))
+
+
+def test_fit_keeps_the_demo_face_natural_and_mm_alone_does_not(demo_face):
+    model, values = demo_face
+    frames = np.arange(values.shape[0], dtype=float)
+    fitted = {}
+    for bound in (None, cr.NATURALNESS_DISTANCE):
+        fits = {r: cr.fit_region(frames, values[:, comps], metric, 0.5) for r, (comps, metric) in
+                ((r, cr.region_fit_metric(model, r, 0.5, bound)) for r in model.region_names)}
+        fitted[bound] = _fitted_values(model, values, fits)
+        assert _marker_displacement_mm(model, values, fitted[bound]) <= 0.5
+    _assert_no_more_frames_unnatural(model, values, fitted[cr.NATURALNESS_DISTANCE])
+    threshold = model.naturalness_threshold
+    unbounded = model.naturalness(model.values_to_weights(fitted[None]))
+    assert (unbounded > threshold).sum() > 10 * max((model.naturalness(model.values_to_weights(values))
+                                                     > threshold).sum(), 1)   # what the bound is for
 
 
 def test_degenerate_curves():
