@@ -11,8 +11,10 @@ from conftest import animface_path, import_and_project, scene_state
 
 # Slider units (σ): Blender's evaluation vs core's. Blender evaluates a Bézier segment in float32 (values and
 # the cubic's coefficients, ~6e-8 relative), which on long segments reaches ~1e-6 σ on its own (1.1e-6 seen
-# once); 2e-6 σ is about 1e-5 mm at the markers.
-TOL_VALUE = 2e-6
+# once). A key the fit had to put off the 3-frame grid has handles a third of a frame off whole frames, which
+# float32 rounds: 4.8e-6 σ seen on EyebrowsMoCap, where the naturalness bound keys more densely. 1e-5 σ is about
+# 5e-5 mm at the markers.
+TOL_VALUE = 1e-5
 TOL_M = 1e-6              # metres: residuals are stored as float32
 
 
@@ -34,6 +36,12 @@ def projected(scene, run_op, core, tmp_path):
     return import_and_project(run_op, path)
 
 
+# The synthetic face's regions move in lockstep (its upper lip follows its jaw at 0.9999), so the naturalness bound
+# keys its curves nearly densely (bench_curves: 1.7x fewer keys on the demo face): the tests of the curve mechanics
+# on it fit in mm alone. The bound itself: tests/core/test_catmull_rom.py, the shared takes here, and test_demo.
+MM_ALONE = 0.0
+
+
 def _fcurve(blend_data, obj, name):
     return blend_data.find_fcurve(obj.data.shape_keys, blend_data.shape_key_data_path(name))
 
@@ -53,7 +61,7 @@ def _bake_error_m(run_op, take_data, coll, obj, name):
 def test_fitted_fcurves_evaluate_as_core_on_every_frame(projected, run_op, model_ops, blend_data, core):
     coll, obj = projected
     model = model_ops.get_model(obj)
-    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5)
+    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5)
     assert out.finished, out
     assert "fewer" in out.messages("INFO")[-1]
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
@@ -98,7 +106,7 @@ def test_fit_keeps_a_backup_and_bake_curves_restores_one_key_per_frame(projected
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
     dense_before = _values(blend_data, obj, model, frames)
     action = obj.data.shape_keys.animation_data.action
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=1.0).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=1.0).finished
     backup = bpy.data.actions[curves_ops.curve_record(obj)["backup"]]
     assert backup != action and backup.use_fake_user
     # The backup holds the dense keys as they were (assign it to read it back).
@@ -136,7 +144,7 @@ def test_propagate_right_after_a_fit_changes_nothing(projected, run_op, model_op
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     fitted = _values(blend_data, obj, model, frames)
     out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert out.finished and "No edits" in out.messages("INFO")[-1], out
@@ -151,7 +159,7 @@ def test_an_edit_not_yet_propagated_survives_a_fit(projected, run_op, model_ops,
     key_frames, key_values = blend_data.read_fcurve_keys(fcurve)
     key_values[100:140] += 1.0
     blend_data.write_keys(fcurve, key_frames, key_values)
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert out.finished and "Propagated edits of jaw" in out.messages("INFO")[-1], out
 
@@ -160,7 +168,7 @@ def test_moving_one_key_changes_nothing_outside_its_neighbours(projected, run_op
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     name = max(model.names, key=lambda n: len(_fcurve(blend_data, obj, n).keyframe_points))
     fcurve = _fcurve(blend_data, obj, name)
     key_frames, _ = blend_data.read_fcurve_keys(fcurve)
@@ -199,7 +207,7 @@ def test_propagation_hook_writes_control_keys_outside_the_span_unchanged(project
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     comps = model.region_components["lower_lip"]
     current = _values(blend_data, obj, model, frames)[:, comps]
     target = current.copy()
@@ -208,7 +216,7 @@ def test_propagation_hook_writes_control_keys_outside_the_span_unchanged(project
     old_keys = [blend_data.read_fcurve_keys(_fcurve(blend_data, obj, model.names[c]))[0] for c in comps]
     fit, _ = curves_ops.write_control_keys(obj, "lower_lip", frames, target, 150.0, 200.0, tolerance=0.5)
     written = _values(blend_data, obj, model, frames)[:, comps]
-    _, metric = core.catmull_rom.region_fit_metric(model, "lower_lip", 0.5)
+    _, metric = core.catmull_rom.region_fit_metric(model, "lower_lip", 0.5, None)   # fitted in mm alone
     assert core.catmull_rom.marker_error(written - target, metric).max() <= 0.5 + 1e-6
     for c, old in zip(comps, old_keys, strict=True):
         new = blend_data.read_fcurve_keys(_fcurve(blend_data, obj, model.names[c]))[0]
@@ -224,17 +232,17 @@ def test_fit_selected_regions_only(projected, run_op, model_ops, blend_data, cur
     model = model_ops.get_model(obj)
     for name in model.names:
         _fcurve(blend_data, obj, name).select = False
-    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, regions='SELECTED')
+    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, regions='SELECTED')
     assert not out.finished and "No region selected" in out.messages("ERROR")[-1]
     _fcurve(blend_data, obj, model.names[model.region_components["jaw"][1]]).select = True
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, regions='SELECTED').finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, regions='SELECTED').finished
     assert curves_ops.fitted_regions(obj) == ["jaw"]
     n_frames = len(model_ops.load_stored(obj, "orthoface_projection")["frames"])
     for region in model.region_names:
         counts = {len(_fcurve(blend_data, obj, model.names[c]).keyframe_points) for c in
                   model.region_components[region]}
         assert (max(counts) < n_frames) == (region == "jaw")
-    again = run_op(bpy.ops.orthoface.fit_curves, model=obj.name)
+    again = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE)
     assert again.finished and again.messages("WARNING")[-1].startswith("jaw already held control keys"), again
     assert curves_ops.fitted_regions(obj) == model.region_names
 
@@ -268,7 +276,8 @@ def test_curves_panel_shows_the_buttons_and_the_key_counts(projected, run_op):
         assert ("operator", idname) in before
     assert ("prop", "OrthoFaceModelSettings", "curve_tolerance") in before
     assert ("label", "One key per frame (not fitted)") in before
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=obj.orthoface.curve_tolerance).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE,
+                  tolerance=obj.orthoface.curve_tolerance).finished
     after = [text for kind, *rest in draw("VIEW3D_PT_orthoface_curves") if kind == "label" for text in rest]
     assert any(text.startswith("Keys: 10,800 -> ") and text.endswith("x fewer)") for text in after), after
     assert any("Dense keys kept in 'demo Model Weights backup'" in text for text in after), after
@@ -285,7 +294,7 @@ def test_a_take_with_gaps_fits_its_valid_frames(scene, run_op, core, tmp_path, t
     assert run_op(bpy.ops.orthoface.build_model, take=coll.name, skip_gaps=True).finished
     obj = bpy.data.objects["gappy Model"]
     assert run_op(bpy.ops.orthoface.project_take, take=coll.name, model=obj.name).finished
-    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5)
+    out = run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5)
     assert out.finished, out
     again = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert again.finished and "No edits" in again.messages("INFO")[-1], again
@@ -364,7 +373,7 @@ def _assert_other_regions_keep_their_form(model, curves_ops, before, after, lock
             assert (~kept).sum() <= (high - low) / 3 + 1
             far = (frames < old_frames[max(first - 3, 0)]) | (frames > old_frames[min(last + 2, old_frames.size - 1)])
             np.testing.assert_array_equal(values_after[far, c], values_before[far, c])  # the curve as it was
-        _, metric = curves_ops.catmull_rom.region_fit_metric(model, region, tolerance)
+        _, metric = curves_ops.catmull_rom.region_fit_metric(model, region, tolerance, None)   # mm alone
         error = curves_ops.catmull_rom.marker_error(values_after[:, comps] - expected[:, comps], metric)
         assert error.max() <= tolerance + 1e-3, (region, error.max())
         moved += bool(np.abs(values_after[:, comps] - values_before[:, comps]).max() > 1e-4)
@@ -382,7 +391,7 @@ def test_live_move_of_a_fitted_jaw_key_fixes_handles_and_propagates_as_control_k
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     obj.orthoface.lock_forehead = True
     assert run_op(bpy.ops.orthoface.live_propagation).finished and live_ops.is_live(bpy.context.scene)
     try:
@@ -447,7 +456,7 @@ def test_propagate_edits_writes_fitted_regions_as_control_keys(projected, run_op
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     obj.orthoface.lock_forehead = True
     before_keys = _control_keys(blend_data, obj, model)
     values_before = _values(blend_data, obj, model, frames)
@@ -478,7 +487,7 @@ def test_a_slider_drag_on_a_fitted_curve_is_keyed_then_made_catmull_rom(projecte
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     jaw = model.names[model.region_components["jaw"][0]]
     fcurve = _fcurve(blend_data, obj, jaw)
     key_frames, _ = blend_data.read_fcurve_keys(fcurve)
@@ -519,7 +528,7 @@ def test_an_edit_of_dense_curves_propagates_into_a_fitted_region_as_control_keys
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
     for name in model.names:
         _fcurve(blend_data, obj, name).select = model_ops.component_region(name) == "jaw"
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, regions='SELECTED').finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, regions='SELECTED').finished
     before_keys = _control_keys(blend_data, obj, model)
     brow = model.names[model.region_components["left_eyebrow"][0]]
     fcurve = _fcurve(blend_data, obj, brow)
@@ -561,7 +570,7 @@ def test_a_constant_hold_stays_constant_when_an_edit_elsewhere_propagates(projec
     _, obj = projected
     model = model_ops.get_model(obj)
     frames = model_ops.load_stored(obj, "orthoface_projection")["frames"]
-    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, tolerance=0.5).finished
+    assert run_op(bpy.ops.orthoface.fit_curves, model=obj.name, naturalness=MM_ALONE, tolerance=0.5).finished
     lip = _fcurve(blend_data, obj, "lower_lip.1")
     hold = 2
     lip.keyframe_points[hold].interpolation = 'CONSTANT'
