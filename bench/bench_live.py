@@ -165,7 +165,9 @@ def fitted_curves_rows(bpy, modules, live, n_frames: int, target: float) -> tupl
     dense = best_time(dense_edit, repeat=5)
     live.stop_live(scene)
     start = time.perf_counter()
-    bpy.ops.orthoface.fit_curves(model=obj.name, tolerance=0.5)
+    # In mm alone: this synthetic face's regions move in lockstep, and the naturalness bound would key it
+    # nearly densely (bench_curves), which is not the sparse curves this row is about.
+    bpy.ops.orthoface.fit_curves(model=obj.name, tolerance=0.5, naturalness=0.0)
     fit_seconds = time.perf_counter() - start
     fcurve = blend_data.find_fcurve(key, blend_data.shape_key_data_path(model.names[0]))
     index = len(fcurve.keyframe_points) // 2

@@ -322,8 +322,9 @@ class _Job:
         # Three views of the raised frames' naturalness. The propagation: the animator's right-brow change on the
         # captured frames, propagated by the model. As live mode wrote it: the captured frames plus every change
         # the edit made to the curves, where the propagated spans were refitted as control keys within the curve
-        # tolerance. The curves now: that, plus the curve fit's own error. The Gaussian is tight in its
-        # low-variance directions, so a refit within 0.5 mm can move a frame's distance a lot.
+        # tolerance. The curves now: that, plus the curve fit's own error. The Gaussian is tight where regions
+        # move in lockstep (this face's upper lip follows its jaw), so the fit and the refit also bound how far
+        # they move a frame's distance (core.catmull_rom.naturalness_metric).
         model, brow = self.model, self.model.region_components["right_eyebrow"]
         before, change = (values[rows] for values in self.edit_changes["right_eyebrow"])
         captured = model.values_to_weights(self.captured[rows])

@@ -86,6 +86,10 @@ def test_the_brow_raise_does_figure_6(short_demo):
     assert len(right) >= 5 and (right > 0.4 * demo.BROW_RAISE_MM).all()
     assert (left >= demo.FIGURE_6_SHARE * right).all(), left / right
     assert six["max_naturalness"] < six["threshold"]                 # the propagation stays natural
+    # ... and so do the curves live mode wrote (the span refit keeps its naturalness bound) and the curves now
+    # (the curve fit with it).
+    assert six["max_naturalness_written"] < six["threshold"], six
+    assert six["max_naturalness_curves"] < six["threshold"], six
     line = next(line for what, line, _ in result.steps if what == "figure 6")
     assert "follows the right" in line and "NOT MET" not in line
 
