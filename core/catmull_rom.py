@@ -22,7 +22,9 @@ and ALIGNED would keep them, but FREE is written so Blender never touches them (
 
 **Fitting** (:func:`fit_region`) works per face region, in the animator's terms: the tolerance is the largest
 displacement, in mm, that the fit may cause at any marker of the region on any frame, measured through the
-region's basis rows and σ (:func:`marker_metric`). The parameterisation default is measured in
+region's basis rows and σ (:func:`marker_metric`), and the most the fit may move each frame's naturalness (the
+model's Mahalanobis distance) through the region, as pseudo-markers measured the same way
+(:func:`naturalness_metric`; both from :func:`region_fit_metric`). The parameterisation default is measured in
 ``bench/bench_curves.py`` (see :data:`DEFAULT_PARAMETERISATION`).
 """
 
@@ -451,8 +453,9 @@ def fit_region(frames, values, metric, tolerance: float, *, parameterisation: st
        within the tolerance: a frame over it gets a key (as in stage 1), or, if its curve keys it already, that
        key goes back onto its sample.
 
-    On the AnimFace takes at 0.5 mm this gives 24.9x fewer keys than one per frame, against 12.4x for the naive
-    greedy (:func:`fit_naive_greedy`); without least squares 22.3x (bench/bench_curves.py).
+    On the AnimFace takes at 0.5 mm this gives 24.9x fewer keys than one per frame in mm alone, against 12.4x
+    for the naive greedy (:func:`fit_naive_greedy`); without least squares 22.3x; with the naturalness bound of
+    :func:`region_fit_metric` (what Fit Curves uses) 19.0x against 9.9x (bench/bench_curves.py).
 
     ``key_step`` (3 frames): keys go on frames ``frames[0] + n * key_step`` where the samples allow, so every
     segment spans a multiple of 3 frames and its handles (a third of the span in) fall on whole frames, which
