@@ -479,12 +479,12 @@ def fit_region(frames, values, metric, tolerance: float, *, parameterisation: st
         coarse = np.unique(np.r_[np.arange(0, frames.size, step), frames.size - 1])
         if coarse.size < 4 * MIN_FRAMES_PER_STEP:
             continue
-        coarse_keyed, _, more, _ = _greedy_interpolating(frames[coarse], values[coarse], metric,
+        coarse_keyed, _, more, _, _ = _greedy_interpolating(frames[coarse], values[coarse], metric,
                                                          greedy_tolerance, keyed[:, coarse], parameterisation,
                                                          joint_keys, float32, key_step)
         keyed[:, coarse] |= coarse_keyed
         rounds += more
-    keyed, error, more, _ = _greedy_interpolating(frames, values, metric, greedy_tolerance, keyed,
+    keyed, error, more, _, _ = _greedy_interpolating(frames, values, metric, greedy_tolerance, keyed,
                                                   parameterisation, joint_keys, float32, key_step)
     rounds += more
     if prune and not joint_keys:
@@ -496,7 +496,7 @@ def fit_region(frames, values, metric, tolerance: float, *, parameterisation: st
         for c in range(n_curves):
             index = np.flatnonzero(keyed[c])
             refined[index, c] = _least_squares_values(frames, values[:, c], index, parameterisation)
-        keyed, error, more, refined = _greedy_interpolating(frames, values, metric, tolerance, keyed,
+        keyed, error, more, refined, _ = _greedy_interpolating(frames, values, metric, tolerance, keyed,
                                                             parameterisation, joint_keys, float32, key_step,
                                                             key_values=refined)
         key_values = [refined[keyed[c], c] for c in range(n_curves)]
@@ -595,7 +595,8 @@ def _snap_to_grid(picks, keyed_curve, grid, off_grid=True):
 def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisation, joint_keys, float32,
                           key_step=None, key_values=None, grid_origin=None):
     """Insert interpolating keys until no frame's region error exceeds ``tolerance``; returns
-    (keyed, per-frame error, rounds, key values (F, C) per frame: the value a key on that frame has).
+    (keyed, per-frame error, rounds, key values (F, C) per frame: the value a key on that frame has, the curves'
+    values (F, C) on ``frames``).
 
     ``key_values`` (F, C): values of the keys already placed (e.g. least-squares ones); default the samples. A
     frame over the tolerance that its responsible curve already keys at a value off the sample gets the sample's
@@ -624,11 +625,11 @@ def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisa
             keyed[:] = True                # every sample keyed: the curves are the samples, as float32 keeps them
             key_values = _stored(values, float32)
             approx = np.column_stack([evaluate_curve(c) for c in range(n_curves)])
-            return keyed, _capped_error(approx - values, metric, tolerance), rounds, key_values
+            return keyed, _capped_error(approx - values, metric, tolerance), rounds, key_values, approx
         delta = approx - values
         picks = _responsible_keys(delta, error, keyed, metric, tolerance, joint_keys, grid, off_grid)
         if not picks:
-            return keyed, error, rounds, key_values
+            return keyed, error, rounds, key_values, approx
         # Keyed frames over the tolerance whose key is off its sample: put the key back on the sample.
         bad = np.flatnonzero(error > tolerance)
         dirty_any = np.zeros(n_frames + 1, dtype=np.int64)
@@ -659,7 +660,7 @@ def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisa
             # result's max_error above the tolerance reports it.
             around = np.clip(np.concatenate([bad - 1, bad, bad + 1]), 0, n_frames - 1)
             if keyed[:, around].all() and np.array_equal(key_values[around], _stored(values[around], float32)):
-                return keyed, error, rounds, key_values
+                return keyed, error, rounds, key_values, approx
             for c in range(n_curves):
                 keyed[c, around] = True
                 key_values[around, c] = _stored(values[around, c], float32)
@@ -879,10 +880,9 @@ def _refit_window(frames, target, curves, start, end, metric, tolerance, paramet
     checked_values = values.copy()
     _check_region_input(grid, values, metric, tolerance)
     keyed_before = keyed.copy()
-    keyed, _, rounds, key_values = _greedy_interpolating(grid, values, metric, float(tolerance), keyed,
-                                                         parameterisation, False, float32, key_step,
-                                                         key_values=np.where(keyed.T, key_values, values),
-                                                         grid_origin=frames[0])
+    keyed, _, rounds, key_values, approx = _greedy_interpolating(
+        grid, values, metric, float(tolerance), keyed, parameterisation, False, float32, key_step,
+        key_values=np.where(keyed.T, key_values, values), grid_origin=frames[0])
     added = keyed & ~keyed_before
     valid = True
     for c in range(n_curves):
@@ -895,8 +895,8 @@ def _refit_window(frames, target, curves, start, end, metric, tolerance, paramet
         before, after = x < window_low, x > window_high
         fitted.append(ControlCurve(np.concatenate([x[before], grid[keyed[c]], x[after]]),
                                    np.concatenate([y[before], key_values[keyed[c], c], y[after]])))
-    error = marker_error(_region_values(grid, keyed, [key_values[keyed[c], c] for c in range(n_curves)],
-                                        parameterisation) - checked_values, metric)
+    # The greedy returns its curves on the grid (the refit's): no second evaluation.
+    error = marker_error(approx - checked_values, metric)
     return RegionFit(fitted, float(error.max(initial=0.0)), rounds, float(tolerance)), valid or (open_low and
                                                                                                  open_high)
 
