@@ -31,7 +31,7 @@ from . import blend_data, model_data, propagation, snapshot
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, model_objects, projected_model_poll
 from .propagation import SyncOptions, sync_model
 
-# The same list as propagation's: the face comparison (operators/preview.py) registers its listener here.
+# The same list as propagation's: the face comparison (operators/comparison.py) registers its listener here.
 PROPAGATION_LISTENERS = propagation.PROPAGATION_LISTENERS
 HEADER_ON = "Live propagation: on — Esc to stop"
 

@@ -310,13 +310,13 @@ def _refuse_undisplayable(obj, model, state: snapshot.LiveState, live: live_edit
 
 
 # Called with the model object after every propagation that wrote curves (e.g. the face comparison refreshing
-# its "edit only" panel, operators/preview.py). A listener never raises.
+# its "edit only" panel, operators/comparison.py). A listener never raises.
 PROPAGATION_LISTENERS: list = []
 
 
 def _record_animator_edits(obj, state: snapshot.LiveState, rows: np.ndarray) -> None:
     """Remember which weights the animator changed on ``rows`` (before propagation moves the others) and count the
-    propagations: what the face comparison's "edit only" panel shows (operators/preview.py). Kept in memory per
+    propagations: what the face comparison's "edit only" panel shows (operators/comparison.py). Kept in memory per
     live state and written row by row into the stored record (O(rows)), whole only when that record is missing."""
     if state.animator_edits is None:
         try:
