@@ -3,7 +3,10 @@
 Every fit is checked independently: its keys (float32, as Blender stores them) are evaluated, turned back into
 weights, and the markers they move are measured against the projected weights' markers (``model.reconstruct``).
 The baseline is the naive greedy (``core.catmull_rom.fit_naive_greedy``: each curve alone, interpolating keys,
-a third of the tolerance per curve), measured in the same run.
+a third of the tolerance per curve), measured in the same run. Every fit uses Fit Curves' metric
+(``core.catmull_rom.region_fit_metric``: the markers and the naturalness bound); the naturalness rows count the
+frames over the model's threshold for the dense curves, the fit in mm alone and the default fit, on the AnimFace
+takes and on the demo face.
 """
 
 from __future__ import annotations
