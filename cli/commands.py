@@ -298,7 +298,8 @@ def cmd_run(args, results: list) -> None:
     step = 5
     if curves:
         with Step(step, total, "fit curves"):
-            call("orthoface.fit_curves", "fit curves", model=model, tolerance=args.curve_tolerance)
+            call("orthoface.fit_curves", "fit curves", model=model, tolerance=args.curve_tolerance,
+                 **_naturalness(args))
         step += 1
     elif not args.no_curves:
         progress("curve fit skipped: not available in this build")
@@ -461,12 +462,19 @@ def cmd_propagate(args, results: list) -> None:
     results.append(f"wrote {save(args.save)}")
 
 
+def _naturalness(args) -> dict:
+    """Fit Curves' naturalness bound if the command line gave one (else the operator's default)."""
+    bound = getattr(args, "naturalness_bound", None)
+    return {} if bound is None else {"naturalness": bound}
+
+
 def cmd_fit_curves(args, results: list) -> None:
     if not operator_available("orthoface.fit_curves"):
         raise CommandError("fit-curves is not available in this build of OrthoFace")
     open_input(args)
     with Step(0, 0, "fit curves"):
-        call("orthoface.fit_curves", "fit curves", model=args.model, tolerance=args.curve_tolerance)
+        call("orthoface.fit_curves", "fit curves", model=args.model, tolerance=args.curve_tolerance,
+             **_naturalness(args))
     results.append(f"wrote {save(args.save)}")
 
 

@@ -57,6 +57,9 @@ def _build_options(sub):
 def _curve_tolerance(sub, flag: str):
     sub.add_argument(flag, type=float, default=0.5, metavar="MM", dest="curve_tolerance",
                      help="largest marker displacement, in mm, the curve fit may cost on any frame (default: 0.5)")
+    sub.add_argument("--naturalness-bound", type=float, default=None, metavar="D", dest="naturalness_bound",
+                     help="the most the curve fit may change a frame's naturalness (Mahalanobis distance) through "
+                          "one region's curves; 0: no bound, fewer keys (default: Fit Curves' own, 1.0)")
 
 
 def build_parser(prog: str = "python -m cli") -> argparse.ArgumentParser:

@@ -449,15 +449,18 @@ def test_bind_then_render_shows_the_face(run_cli, tmp_path, demo_files):
 def test_fit_curves_step_and_its_key_reduction_in_the_report(run_cli, tmp_path, demo_files, cli):
     assert cli.operator_available("orthoface.fit_curves")
     fitted = tmp_path / "fitted.blend"
-    code, _, err = run_cli("fit-curves", "--blend", demo_files["dense"], "--tolerance", "0.5", "--save", fitted)
+    # The demo face's regions move in lockstep: in mm alone (no naturalness bound) the fit keeps far fewer keys.
+    code, _, err = run_cli("fit-curves", "--blend", demo_files["dense"], "--tolerance", "0.5",
+                           "--naturalness-bound", "0", "--save", fitted)
     assert code == 0, err
     code, _, err = run_cli("report", "--blend", fitted, "--out", tmp_path / "report")
     assert code == 0, err
     curves = json.loads((tmp_path / "report" / "report.json").read_text())["curve_fit"]
-    assert curves is not None and curves["keys_after"] < curves["keys_before"]
-    # run fits curves too, and its report says by how much.
+    assert curves is not None and curves["key_reduction"] > 0.5
+    # run fits curves too (with the default bound: fewer keys dropped on this face), and its report says by how much.
     run_report = json.loads((demo_files["out"] / "report.json").read_text())
-    assert run_report["curve_fit"] is not None and run_report["curve_fit"]["key_reduction"] > 0.5
+    assert run_report["curve_fit"] is not None
+    assert 0.2 < run_report["curve_fit"]["key_reduction"] < curves["key_reduction"]
 
 
 def test_an_edit_over_a_gap_leaves_the_gap_unkeyed(run_cli, tmp_path, demo_files):
@@ -533,9 +536,11 @@ def test_an_edit_of_fitted_curves_moves_control_keys(run_cli, tmp_path, demo_fil
         values = blend_data.read_shape_key_values(model_ops.model_key(obj), model.names, frames)
         return len(fcurve.keyframe_points), values, model
 
-    keys_before, before, model = jaw_curve(demo_files["blend"])
-    keys_after, after, _ = jaw_curve(saved)
-    assert keys_after <= keys_before + 20 and keys_after < 180              # still control keys, not 360 dense
+    keys_before, before, _ = jaw_curve(demo_files["blend"])
+    keys_after, after, model = jaw_curve(saved)               # the model of the file open now
+    # Still control keys, not 360 dense ones (this lockstep face keeps many keys under the naturalness bound:
+    # 283 of 360 on jaw.1; the refit adds few).
+    assert keys_after <= keys_before + 20 and keys_after < 340
     jaw1 = model.names.index("jaw.1")
     sigma_mm = 1e3 * model.standard_deviations[jaw1]                          # mm of marker motion per slider unit
     tolerance_sigma = 0.5 / sigma_mm
