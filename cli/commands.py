@@ -28,7 +28,7 @@ from .. import schema
 from ..core import comparison, edit_spec, planning
 from ..core import report as core_report
 from ..core.propagate import METHODS
-from ..operators import blend_data
+from ..operators import blend_data, playback
 from ..operators import control_curves as curves_ops
 from ..operators import model as model_ops
 from ..operators.base import OrthoFaceError, find_model_object
@@ -282,7 +282,7 @@ def cmd_run(args, results: list) -> None:
     out = Path(args.out)
     curves = not args.no_curves and operator_available("orthoface.fit_curves")
     face = not args.no_face and operator_available("orthoface.render_preview")
-    total = 6 + curves + 2 * face
+    total = 6 + curves + 2 * face + bool(args.character)
     new_file()
     with Step(1, total, f"import {take_file.name}" + ("" if args.no_stabilize else " and remove head motion")):
         take = import_take(str(take_file), stabilize=not args.no_stabilize, up_axis=args.up_axis,
@@ -312,6 +312,10 @@ def cmd_run(args, results: list) -> None:
         progress(f"{core_report.PREVIEW_IMAGE}: frame {frame}, where the markers move furthest from the mean")
         results.append(f"wrote {out / core_report.PREVIEW_IMAGE}")
         step += 2
+    if args.character:
+        with Step(step, total, f"retarget onto {args.character}"):
+            results.append(retarget(args, model))
+        step += 1
     with Step(step, total, "save"):
         blend = save(out / f"{take_file.stem}.blend")
     results.append(f"wrote {blend}")
@@ -395,6 +399,10 @@ def apply_edit(spec: edit_spec.EditSpec, model_name: str = "") -> str:
     key = model_ops.model_key(obj)
     if snapshot is None or key is None:
         raise CommandError(f"model '{obj.name}' has no projected take to edit: run project first")
+    try:
+        playback.check_editable(obj, key, model.names)      # only what plays is edited (operators/playback.py)
+    except OrthoFaceError as error:
+        raise CommandError(str(error)) from None
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
     first, last = edit_spec.frame_span(spec)
     if last < frames[0] or first > frames[-1]:
@@ -496,6 +504,44 @@ def cmd_export(args, results: list) -> None:
     results.append(f"wrote {output}")
 
 
+def character_name(args) -> str:
+    """The character object's name in the open file: appended from ``--character-file``, or the sample face added
+    for ``--character sample`` when the file has no object of that name."""
+    name = args.character
+    if args.character_file:
+        file = _existing(args.character_file, "the character file", (".blend",))
+        with bpy.data.libraries.load(str(file.resolve()), link=False) as (source, target):
+            if name not in source.objects:
+                raise CommandError(f"{args.character_file} has no object named '{name}'")
+            target.objects = [name]
+        obj = target.objects[0]
+        bpy.context.scene.collection.objects.link(obj)
+        return obj.name
+    if name in bpy.data.objects:
+        return name
+    if name.lower() == "sample":
+        before = set(bpy.data.objects)
+        call("orthoface.add_sample_face", "add the sample face")
+        return next(obj.name for obj in bpy.data.objects if obj not in before and obj.type == 'MESH')
+    raise CommandError(f"the file has no object named '{name}' (give --character-file, or --character sample)")
+
+
+def retarget(args, model: str = "") -> str:
+    """Retarget onto the character; returns the operator's summary."""
+    character = character_name(args)
+    call("orthoface.retarget", "retarget", model=model, character=character, mapping_path=args.mapping,
+         include_eyes=args.include_eyes, fit_curves=getattr(args, "fit_curves", False), rest=args.rest.upper())
+    residual = bpy.context.scene.orthoface.retarget_residual
+    return f"retargeted onto {character}: {residual}" if residual else f"retargeted onto {character}"
+
+
+def cmd_retarget(args, results: list) -> None:
+    open_input(args)
+    with Step(0, 0, "retarget"):
+        results.append(retarget(args, args.model))
+    results.append(f"wrote {save(args.save)}")
+
+
 def cmd_render(args, results: list) -> None:
     if not operator_available("orthoface.render_preview"):
         raise CommandError("render is not available in this build of OrthoFace")
@@ -539,7 +585,7 @@ COMMANDS = {
     "run": cmd_run, "import": cmd_import, "stabilize": cmd_stabilize, "regions": cmd_regions,
     "fill-gaps": cmd_fill_gaps, "build": cmd_build,
     "project": cmd_project, "propagate": cmd_propagate, "fit-curves": cmd_fit_curves, "bake": cmd_bake,
-    "export": cmd_export, "bind": cmd_bind, "render": cmd_render, "report": cmd_report,
+    "export": cmd_export, "bind": cmd_bind, "render": cmd_render, "report": cmd_report, "retarget": cmd_retarget,
 }
 
 

@@ -282,7 +282,7 @@ def write_bound_face(context, plan: BindPlan, driving: str):
     if face is None:
         name = f"{model_obj.name} Face"
         previous = bpy.data.objects.get(name)
-        if previous is not None and previous.get(schema.FACE_MODEL_KEY) == model_obj.name:
+        if previous is not None and schema.refers_to(previous.get(schema.FACE_MODEL_KEY), model_obj):
             bpy.data.batch_remove([previous, previous.data])          # rebinding the default face: replace it
         mesh = bpy.data.meshes.new(name)
         blend_data.set_mesh_geometry(mesh, plan.vertices, plan.triangles)
@@ -307,7 +307,7 @@ def write_bound_face(context, plan: BindPlan, driving: str):
         source, block = model_key.key_blocks[name], face.data.shape_keys.key_blocks[name]
         block.slider_min, block.slider_max = source.slider_min, source.slider_max
     blend_data.drive_shape_keys(face.data.shape_keys, model_key, model.names, driving)
-    face[schema.FACE_MODEL_KEY] = model_obj.name
+    face[schema.FACE_MODEL_KEY] = schema.model_ref(model_obj)     # by id: a renamed model keeps its face
     face[schema.FACE_TOKEN_KEY] = str(model_obj[schema.TOKEN_KEY])
     face[schema.FACE_DRIVING_KEY] = driving
     face[schema.FACE_ALIGNMENT_KEY] = plan.alignment.summary(plan.unit_mm, " mm")
@@ -319,8 +319,9 @@ def write_bound_face(context, plan: BindPlan, driving: str):
 def bound_faces(model_obj) -> list:
     """Face meshes bound to ``model_obj`` (by name and build token), comparison copies excluded."""
     token = str(model_obj.get(schema.TOKEN_KEY, ""))
-    return [obj for obj in bpy.data.objects if obj.type == 'MESH' and obj.get(schema.FACE_MODEL_KEY) ==
-            model_obj.name and obj.get(schema.FACE_TOKEN_KEY) == token and schema.COMPARISON_KEY not in obj]
+    return [obj for obj in bpy.data.objects if obj.type == 'MESH' and schema.refers_to(
+            obj.get(schema.FACE_MODEL_KEY), model_obj) and obj.get(schema.FACE_TOKEN_KEY) == token
+            and schema.COMPARISON_KEY not in obj]
 
 
 _ALIGNMENTS = [

@@ -36,7 +36,7 @@ import numpy as np
 from .. import props, schema
 from ..core import catmull_rom, live_edits
 from ..core.model import component_region
-from . import blend_data, curve_changes, model_data, snapshot
+from . import blend_data, curve_changes, model_data, playback, provenance, snapshot
 from . import control_curves as curves_ops
 from .base import ModelError, ModelProperty, OrthoFaceOperator, find_model_object, projected_model_poll
 
@@ -82,6 +82,7 @@ def _slider_drag(state: snapshot.LiveState, model, key, frame: float,
     if row is None:
         return None, np.zeros(model.n_components, bool)
     values = blend_data.key_block_values(key).astype(np.float64)[state.block_index]
+    playback.check_finite(values[None], model.names, [frame], what="Refused: the slider of ")
     low, high = blend_data.key_block_ranges(key)
     columns, locked_drag = live_edits.dragged_sliders(values, state.current[row], state.snapshot[row],
                                                       low[state.block_index], high[state.block_index],
@@ -236,8 +237,10 @@ def sync_model(obj, scene=None, options: SyncOptions = SyncOptions()) -> Propaga
     ``scene`` (its current frame) lets a slider drag there count as an edit."""
     model = model_data.get_model(obj)
     key = model_data.model_key(obj)
-    if key is None:
-        raise ModelError(f"Model '{obj.name}' has no shape keys; rebuild it")
+    # Edit only what plays (no NLA, modifier, mute or driver in the way; never a new action over an animation
+    # elsewhere) and only with one set of locks on the shape keys (operators/playback.py, provenance.py).
+    playback.check_editable(obj, key, model.names)
+    provenance.check_shared_locks(obj)
     state = snapshot.states.get(obj.session_uid) if options.incremental else None
     rows = None
     if snapshot.state_is_current(obj, state):
@@ -245,6 +248,13 @@ def sync_model(obj, scene=None, options: SyncOptions = SyncOptions()) -> Propaga
         # new handles) as they are found, so exactly the frames the spline changed on propagate.
         fitted = _fitted_columns(obj, model) if options.fix_curves else np.zeros(0, int)
         rows = curve_changes.read_changes(state, model, key, fitted) if options.curves_touched else np.zeros(0, int)
+        if rows is not None and rows.size:
+            try:
+                playback.check_finite(state.current[rows], model.names, state.frames[rows],
+                                      what=f"Refused: the weights of '{obj.name}': ")
+            except ModelError:
+                snapshot.states.pop(obj.session_uid, None)    # found (and refused) again until the value is fixed
+                raise
     if rows is None:
         if options.fix_curves:
             curves_ops.fix_control_curves(obj)
