@@ -22,7 +22,9 @@ and ALIGNED would keep them, but FREE is written so Blender never touches them (
 
 **Fitting** (:func:`fit_region`) works per face region, in the animator's terms: the tolerance is the largest
 displacement, in mm, that the fit may cause at any marker of the region on any frame, measured through the
-region's basis rows and σ (:func:`marker_metric`). The parameterisation default is measured in
+region's basis rows and σ (:func:`marker_metric`), and the most the fit may move each frame's naturalness (the
+model's Mahalanobis distance) through the region, as pseudo-markers measured the same way
+(:func:`naturalness_metric`; both from :func:`region_fit_metric`). The parameterisation default is measured in
 ``bench/bench_curves.py`` (see :data:`DEFAULT_PARAMETERISATION`).
 """
 
@@ -45,6 +47,10 @@ COARSE_STEPS = (48, 12, 3)
 MIN_FRAMES_PER_STEP = 256
 # Keys on every third frame: their handles then sit on whole frames (see fit_region).
 KEY_STEP = 3.0
+# The most the fit may change a frame's naturalness (Mahalanobis distance) through one region's curves (see
+# naturalness_metric; measured in bench/bench_curves.py: at 1.0 no more fitted frames than dense ones go over the
+# threshold, on the AnimFace takes and on the demo face).
+NATURALNESS_DISTANCE = 1.0
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -258,6 +264,50 @@ def marker_metric(basis_rows, sigma, *, units_per_mm: float = 1e-3) -> np.ndarra
     return (rows * (sigma[:, None] / units_per_mm)).reshape(rows.shape[0], -1, 3)
 
 
+def naturalness_metric(whitening_rows, tolerance: float, distance: float) -> np.ndarray:
+    """(C, P, 3) pseudo-markers to append to a region's :func:`marker_metric` (axis 1) so that a fit within
+    ``tolerance`` mm also moves the model's naturalness (Mahalanobis distance) of every frame by at most
+    ``distance`` through this region's curves.
+
+    ``whitening_rows``: the region's (C, r) rows of the model's whitening in slider units (σ_c · W[c]), so the
+    region's curve errors δ (F, C) contribute ``|δ @ rows|`` to the distance of the frame's error. That norm is
+    ``sqrt(δ G δᵀ)`` with G = rows rowsᵀ (C × C) = L Lᵀ; the columns of L, three per pseudo-marker, give each
+    pseudo-marker a 3-vector as the fit measures markers. With C ≤ 3 one pseudo-marker is the norm exactly;
+    with more, P = ⌈C/3⌉ of them scaled by √P, whose largest is then at least the norm (a bound, not less).
+
+    **Why the fit needs it.** A tolerance in mm alone lets the fit err most along directions that move markers
+    little, and the model's Gaussian can be tight exactly there: on the demo face the upper lip's and the jaw's
+    first components correlate at 0.9999, so a 0.2 σ error in one region breaks a correlation the training
+    motion never broke, and 467 of 2,400 fitted frames went over the naturalness threshold.
+    """
+    rows = np.asarray(whitening_rows, dtype=np.float64)
+    if rows.ndim != 2:
+        raise ValueError(f"whitening rows must be (C, r), got shape {rows.shape}")
+    if not (float(tolerance) > 0 and float(distance) > 0):
+        raise ValueError(f"tolerance ({tolerance}) and distance ({distance}) must be positive")
+    eigenvalues, vectors = np.linalg.eigh(rows @ rows.T)
+    factor = vectors * np.sqrt(np.clip(eigenvalues, 0.0, None))          # factor @ factor.T == rows @ rows.T
+    n_curves = rows.shape[0]
+    pseudo = -(-n_curves // 3)
+    factor = np.pad(factor, ((0, 0), (0, 3 * pseudo - n_curves))) * np.sqrt(pseudo)
+    return factor.reshape(n_curves, pseudo, 3) * (float(tolerance) / float(distance))
+
+
+def region_fit_metric(model, region: str, tolerance: float,
+                      naturalness_distance: float | None = NATURALNESS_DISTANCE) -> tuple[np.ndarray, np.ndarray]:
+    """(component columns, (C, M + P, 3) metric) with which *Fit Curves* and the live refit fit ``region`` of
+    ``model`` (an :class:`~core.model.OrthoBlendshapeModel`) at ``tolerance`` mm: the region's markers
+    (:func:`marker_metric`) and, unless ``naturalness_distance`` is None, the pseudo-markers of
+    :func:`naturalness_metric` that bound the fit's change of each frame's naturalness through this region."""
+    comps, cols = model.region_components[region], model.region_columns[region]
+    sigma = model.standard_deviations[comps]
+    metric = marker_metric(model.basis[np.ix_(comps, cols)], sigma)
+    if naturalness_distance is None:
+        return comps, metric
+    rows = sigma[:, None] * model.naturalness_whitening[comps]
+    return comps, np.concatenate([metric, naturalness_metric(rows, tolerance, naturalness_distance)], axis=1)
+
+
 def marker_error(delta_values, metric) -> np.ndarray:
     """Per frame, the largest marker displacement (mm) that curve-value errors ``delta_values`` (F, C) cause."""
     delta = np.asarray(delta_values, dtype=np.float64)
@@ -403,8 +453,9 @@ def fit_region(frames, values, metric, tolerance: float, *, parameterisation: st
        within the tolerance: a frame over it gets a key (as in stage 1), or, if its curve keys it already, that
        key goes back onto its sample.
 
-    On the AnimFace takes at 0.5 mm this gives 24.9x fewer keys than one per frame, against 12.4x for the naive
-    greedy (:func:`fit_naive_greedy`); without least squares 22.3x (bench/bench_curves.py).
+    On the AnimFace takes at 0.5 mm this gives 24.9x fewer keys than one per frame in mm alone, against 12.4x
+    for the naive greedy (:func:`fit_naive_greedy`); without least squares 22.3x; with the naturalness bound of
+    :func:`region_fit_metric` (what Fit Curves uses) 19.0x against 9.9x (bench/bench_curves.py).
 
     ``key_step`` (3 frames): keys go on frames ``frames[0] + n * key_step`` where the samples allow, so every
     segment spans a multiple of 3 frames and its handles (a third of the span in) fall on whole frames, which
@@ -428,12 +479,12 @@ def fit_region(frames, values, metric, tolerance: float, *, parameterisation: st
         coarse = np.unique(np.r_[np.arange(0, frames.size, step), frames.size - 1])
         if coarse.size < 4 * MIN_FRAMES_PER_STEP:
             continue
-        coarse_keyed, _, more, _ = _greedy_interpolating(frames[coarse], values[coarse], metric,
+        coarse_keyed, _, more, _, _ = _greedy_interpolating(frames[coarse], values[coarse], metric,
                                                          greedy_tolerance, keyed[:, coarse], parameterisation,
                                                          joint_keys, float32, key_step)
         keyed[:, coarse] |= coarse_keyed
         rounds += more
-    keyed, error, more, _ = _greedy_interpolating(frames, values, metric, greedy_tolerance, keyed,
+    keyed, error, more, _, _ = _greedy_interpolating(frames, values, metric, greedy_tolerance, keyed,
                                                   parameterisation, joint_keys, float32, key_step)
     rounds += more
     if prune and not joint_keys:
@@ -445,7 +496,7 @@ def fit_region(frames, values, metric, tolerance: float, *, parameterisation: st
         for c in range(n_curves):
             index = np.flatnonzero(keyed[c])
             refined[index, c] = _least_squares_values(frames, values[:, c], index, parameterisation)
-        keyed, error, more, refined = _greedy_interpolating(frames, values, metric, tolerance, keyed,
+        keyed, error, more, refined, _ = _greedy_interpolating(frames, values, metric, tolerance, keyed,
                                                             parameterisation, joint_keys, float32, key_step,
                                                             key_values=refined)
         key_values = [refined[keyed[c], c] for c in range(n_curves)]
@@ -544,7 +595,8 @@ def _snap_to_grid(picks, keyed_curve, grid, off_grid=True):
 def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisation, joint_keys, float32,
                           key_step=None, key_values=None, grid_origin=None):
     """Insert interpolating keys until no frame's region error exceeds ``tolerance``; returns
-    (keyed, per-frame error, rounds, key values (F, C) per frame: the value a key on that frame has).
+    (keyed, per-frame error, rounds, key values (F, C) per frame: the value a key on that frame has, the curves'
+    values (F, C) on ``frames``).
 
     ``key_values`` (F, C): values of the keys already placed (e.g. least-squares ones); default the samples. A
     frame over the tolerance that its responsible curve already keys at a value off the sample gets the sample's
@@ -573,11 +625,11 @@ def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisa
             keyed[:] = True                # every sample keyed: the curves are the samples, as float32 keeps them
             key_values = _stored(values, float32)
             approx = np.column_stack([evaluate_curve(c) for c in range(n_curves)])
-            return keyed, _capped_error(approx - values, metric, tolerance), rounds, key_values
+            return keyed, _capped_error(approx - values, metric, tolerance), rounds, key_values, approx
         delta = approx - values
         picks = _responsible_keys(delta, error, keyed, metric, tolerance, joint_keys, grid, off_grid)
         if not picks:
-            return keyed, error, rounds, key_values
+            return keyed, error, rounds, key_values, approx
         # Keyed frames over the tolerance whose key is off its sample: put the key back on the sample.
         bad = np.flatnonzero(error > tolerance)
         dirty_any = np.zeros(n_frames + 1, dtype=np.int64)
@@ -608,7 +660,7 @@ def _greedy_interpolating(frames, values, metric, tolerance, keyed, parameterisa
             # result's max_error above the tolerance reports it.
             around = np.clip(np.concatenate([bad - 1, bad, bad + 1]), 0, n_frames - 1)
             if keyed[:, around].all() and np.array_equal(key_values[around], _stored(values[around], float32)):
-                return keyed, error, rounds, key_values
+                return keyed, error, rounds, key_values, approx
             for c in range(n_curves):
                 keyed[c, around] = True
                 key_values[around, c] = _stored(values[around, c], float32)
@@ -828,10 +880,9 @@ def _refit_window(frames, target, curves, start, end, metric, tolerance, paramet
     checked_values = values.copy()
     _check_region_input(grid, values, metric, tolerance)
     keyed_before = keyed.copy()
-    keyed, _, rounds, key_values = _greedy_interpolating(grid, values, metric, float(tolerance), keyed,
-                                                         parameterisation, False, float32, key_step,
-                                                         key_values=np.where(keyed.T, key_values, values),
-                                                         grid_origin=frames[0])
+    keyed, _, rounds, key_values, approx = _greedy_interpolating(
+        grid, values, metric, float(tolerance), keyed, parameterisation, False, float32, key_step,
+        key_values=np.where(keyed.T, key_values, values), grid_origin=frames[0])
     added = keyed & ~keyed_before
     valid = True
     for c in range(n_curves):
@@ -844,8 +895,8 @@ def _refit_window(frames, target, curves, start, end, metric, tolerance, paramet
         before, after = x < window_low, x > window_high
         fitted.append(ControlCurve(np.concatenate([x[before], grid[keyed[c]], x[after]]),
                                    np.concatenate([y[before], key_values[keyed[c], c], y[after]])))
-    error = marker_error(_region_values(grid, keyed, [key_values[keyed[c], c] for c in range(n_curves)],
-                                        parameterisation) - checked_values, metric)
+    # The greedy returns its curves on the grid (the refit's): no second evaluation.
+    error = marker_error(approx - checked_values, metric)
     return RegionFit(fitted, float(error.max(initial=0.0)), rounds, float(tolerance)), valid or (open_low and
                                                                                                  open_high)
 
