@@ -93,6 +93,14 @@ def _map_faces(obj, model, scale: np.ndarray, rest_values: np.ndarray) -> None:
         face.data.update()
 
 
+def _require_shape_keys(obj, model) -> None:
+    """ModelError (before anything is written) when the model object lost shape keys its model needs."""
+    key = model_ops.model_key(obj)
+    missing = [name for name in model.names if key is None or key.key_blocks.get(name) is None]
+    if missing:
+        raise ModelError(f"Model '{obj.name}' lost shape keys {', '.join(missing)}; rebuild it")
+
+
 def _store_model(obj, model) -> None:
     blend_data.store_arrays(obj, schema.MODEL_KEY, model.to_dict())
     model_ops.remember_model(obj, str(obj.get(schema.TOKEN_KEY, "")), model)
@@ -149,6 +157,7 @@ def original_pose(obj, model, frame: float) -> np.ndarray:
 def set_neutral_frame(obj, frame: float) -> None:
     """Make ``frame``'s captured pose ``obj``'s slider 0 (see the module docstring). Raises ModelError."""
     model = model_ops.get_model(obj)
+    _require_shape_keys(obj, model)
     projection, snapshot = _projected(obj, model)
     pose = original_pose(obj, model, frame)
     updated = type(model).from_dict(model.to_dict())
@@ -180,6 +189,7 @@ def flip_sign(obj, name: str) -> None:
     model = model_ops.get_model(obj)
     if name not in model.names:
         raise ModelError(f"Model '{obj.name}' has no blendshape '{name}'")
+    _require_shape_keys(obj, model)
     k = model.names.index(name)
     updated = type(model).from_dict(model.to_dict())
     sliders.flip_components(updated, [k])
@@ -217,6 +227,7 @@ def mirror_model_edit(obj, region: str, scene=None, propagate: bool = True) -> t
         raise ModelError(f"Model '{obj.name}' lacks the {region} or {target} region")
     if getattr(obj.orthoface, f"lock_{target}", False):
         raise ModelError(f"{target.replace('_', ' ').title()} is locked: unlock it to mirror onto it")
+    _require_shape_keys(obj, model)
     projection, snapshot = _projected(obj, model)
     frames, valid = snapshot["frames"], snapshot["valid"].astype(bool)
     name = str(obj.get(schema.PROJECTION_TAKE_KEY, ""))
