@@ -140,11 +140,14 @@ class OrthoBlendshapeModel:
       fit_labels         the labels given to ``fit`` (the default for ``project``)
       n_frames_fit       frames used to fit
       naturalness_threshold  99.9th percentile of the training frames' :meth:`naturalness` (None if unknown)
+      mean_weights       (K,) the training take's mean weights when ``mean`` is not its mean pose (a neutral
+                         pose set by :func:`core.neutral.recentred`), else None (zeros)
     """
 
     def __init__(self):
         self.names: list[str] | None = None
         self.naturalness_threshold: float | None = None
+        self.mean_weights: np.ndarray | None = None
         self.fit_rate: float | None = None
         self.change_lag_frames: int | None = None
         self.weight_noise_covariance: np.ndarray | None = None
@@ -427,6 +430,8 @@ class OrthoBlendshapeModel:
         Compare with ``naturalness_threshold``. Directions the training take never moved in are left out (a
         pseudo-inverse), so a degenerate component cannot blow the distance up."""
         frames, single = self._check_weights(weights, "weights")
+        if self.mean_weights is not None:              # ``mean`` is a neutral pose, not the training mean
+            frames = frames - self.mean_weights
         distance = np.linalg.norm(frames @ self.naturalness_whitening, axis=1)
         return distance[0] if single else distance
 
@@ -478,6 +483,8 @@ class OrthoBlendshapeModel:
             data[f"node_basis:{node}"] = node_basis
         if self.naturalness_threshold is not None:
             data["naturalness_threshold"] = np.array(self.naturalness_threshold)
+        if self.mean_weights is not None:
+            data["mean_weights"] = self.mean_weights
         if self.change_lag_frames is not None:
             data["fit_rate"] = np.array(self.fit_rate)
             data["change_lag_frames"] = np.array(self.change_lag_frames)
@@ -525,6 +532,8 @@ class OrthoBlendshapeModel:
                 if threshold.size != 1 or not threshold.item() >= 0:
                     raise ValueError(f"stored naturalness_threshold must be one number >= 0, got {threshold}")
                 model.naturalness_threshold = float(threshold.item())
+            if "mean_weights" in data:                    # optional: only a model with a neutral pose has it
+                model.mean_weights = np.asarray(data["mean_weights"], dtype=np.float64)
             if "change_lag_frames" in data:                # models saved before issue 18 lack them
                 model.fit_rate = float(np.asarray(data["fit_rate"]))
                 model.change_lag_frames = int(np.asarray(data["change_lag_frames"]))

@@ -58,6 +58,7 @@ MEMBERS = {
 # Members a model may lack (saved before they existed): member -> (kinds, shape).
 OPTIONAL_MEMBERS = {
     "naturalness_threshold": ("f", ()),
+    "mean_weights": ("f", ("K",)),
     # The change statistics' time span (issue 18): all three, or none for a model saved before they existed.
     "fit_rate": ("f", ()),
     "change_lag_frames": ("iu", ()),

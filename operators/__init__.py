@@ -30,6 +30,8 @@ MODULES = (
     "report",
     "retarget",
     "livelink",
+    "animator_tools",
+    "view_tools",
 )
 
 

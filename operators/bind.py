@@ -341,8 +341,7 @@ _DEFAULTS = [
 
 
 class ORTHOFACE_OT_bind_face_mesh(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Bind a face mesh to the model's markers: one shape key per blendshape, driven by the model's weights
-    (no mesh: make the sample face)"""
+    """Put a face mesh on the model's markers, so edits show on a face (no mesh: the sample face or demo head)"""
     bl_idname = "orthoface.bind_face_mesh"
     bl_label = "Bind Face Mesh"
     bl_options = {'REGISTER', 'UNDO'}
@@ -353,7 +352,8 @@ class ORTHOFACE_OT_bind_face_mesh(OrthoFaceOperator, ModelProperty, bpy.types.Op
                                         "the model's labels or regions)")
     mapping_path: StringProperty(name="Mapping", default="", subtype='FILE_PATH',
                                  description="JSON file of marker label to vertex index (Alignment: JSON Mapping)")
-    driving: EnumProperty(name="Driving", items=_DRIVING, default='DRIVERS')
+    driving: EnumProperty(name="Driving", items=_DRIVING, default='DRIVERS',
+                          description="How the face's shape keys follow the model's sliders")
     default_face: EnumProperty(name="Face", items=_DEFAULTS, default='SAMPLE_FACE',
                                description="The face made when no mesh is given")
 

@@ -273,13 +273,13 @@ _DISPLAY = [('FACE', "Face", "Show the deformed face in each panel"),
 
 
 class ORTHOFACE_OT_show_comparison(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Show three copies side by side: the original capture, your edit alone, and the edit with propagation
-    (as faces or as marker points)"""
+    """Show the original capture, your edit alone and the edit with propagation side by side"""
     bl_idname = "orthoface.show_comparison"
     bl_label = "Show Comparison"
     bl_options = {'REGISTER', 'UNDO'}
 
-    display: EnumProperty(name="Display", items=_DISPLAY, default='FACE')
+    display: EnumProperty(name="Display", items=_DISPLAY, default='FACE',
+                          description="Show the three copies as faces (a bound face mesh) or as marker points")
 
     @classmethod
     def poll(cls, context):
@@ -294,9 +294,9 @@ class ORTHOFACE_OT_show_comparison(OrthoFaceOperator, ModelProperty, bpy.types.O
 
 
 class ORTHOFACE_OT_hide_comparison(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Remove the side-by-side comparison copies of the model"""
+    """Delete the side-by-side comparison copies"""
     bl_idname = "orthoface.hide_comparison"
-    bl_label = "Hide Comparison"
+    bl_label = "Remove Comparison"
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod

@@ -198,7 +198,7 @@ def _is_selected(obj, context) -> bool:
 
 
 class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportHelper):
-    """Import facial marker capture (.c3d, .trc, .csv) as animated empties in a new take collection"""
+    """Import facial marker capture (.c3d, .trc, .csv) as a take: one animated empty per marker"""
     bl_idname = "import_anim.facial_mocap"
     bl_label = "Import Facial Mocap"
     bl_options = {'REGISTER', 'UNDO'}
@@ -220,8 +220,8 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
                             description="Stabilise the markers on import (a 'head' empty keeps the motion)")
     reference_markers: StringProperty(
         name="Reference Markers", default="",
-        description="Comma-separated labels of rigid skull markers for stabilisation "
-                    "(empty: guess from names: nose, bridge, forehead)")
+        description="Comma-separated labels of rigid skull markers for stabilisation (empty: the markers named "
+                    "as skull-fixed: nose bridge and tip, temples, brow centre, ears, headband)")
     # Live Link Face CSVs (operators/livelink.py)
     character: StringProperty(name="Character", default="",
                               description="Live Link CSV: key these weights on this mesh's ARKit shape keys "
@@ -307,7 +307,7 @@ class IMPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, bpy.types.Operator, ImportH
 
 
 class ORTHOFACE_OT_stabilize_head(OrthoFaceOperator, TakeProperty, bpy.types.Operator):
-    """Remove rigid head motion from a take: stabilised marker keys plus a head empty carrying the motion"""
+    """Take the head's rigid motion out of the markers and keep it on a head empty"""
     bl_idname = "orthoface.stabilize_head"
     bl_label = "Remove Head Motion"
     bl_options = {'REGISTER', 'UNDO'}
@@ -315,7 +315,8 @@ class ORTHOFACE_OT_stabilize_head(OrthoFaceOperator, TakeProperty, bpy.types.Ope
     reference_markers: StringProperty(
         name="Reference Markers", default="",
         description="Comma-separated labels of rigid skull markers (empty: the selected markers if 3 or more, "
-                    "else guessed from names: nose, bridge, forehead)")
+                    "else the markers named as skull-fixed: nose bridge and tip, temples, brow centre, ears, "
+                    "headband; never a region's)")
     reference_frame: IntProperty(name="Reference Sample", default=0, min=0,
                                  description="Sample (0 = the take's first) whose head pose is kept")
     parent_markers: BoolProperty(
@@ -325,6 +326,16 @@ class ORTHOFACE_OT_stabilize_head(OrthoFaceOperator, TakeProperty, bpy.types.Ope
     @classmethod
     def poll(cls, context):
         return take_poll(cls, context)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "reference_markers")
+        layout.prop(self, "reference_frame")
+        layout.prop(self, "parent_markers")
 
     def run(self, context):
         coll = find_take(context, self.take)
@@ -380,8 +391,7 @@ def export_take(context, name: str = ""):
 
 
 class EXPORT_ANIM_OT_facial_mocap(OrthoFaceOperator, TakeProperty, bpy.types.Operator, ExportHelper):
-    """Export a take's marker empties as facial marker capture (.c3d, .trc or .csv, by extension). With no take
-    named, the take you last baked from the model, else the active take"""
+    """Write a take's markers to .c3d, .trc or .csv (by default your last bake, else the active take)"""
     bl_idname = "export_anim.facial_mocap"
     bl_label = "Export Facial Mocap"
     bl_options = {'REGISTER'}         # writes a file, changes no data: nothing to undo

@@ -37,7 +37,7 @@ from bpy.app.handlers import persistent
 from bpy.props import StringProperty
 
 from .. import props, schema
-from ..core import axes, planning, skin, validation
+from ..core import axes, planning, skin, sliders, validation
 from ..core.labels import label_list, unique_labels
 from ..core.model import OrthoBlendshapeModel, component_region, markers_needed, too_few_markers
 from . import backups, blend_data, provenance
@@ -134,6 +134,7 @@ def plan_build(context, take_name: str, leaf: int, mid: int, root: int, skip_gap
                                          rate=take_rate(schema.read_take_info(coll), context.scene))
     except ValueError as error:
         raise ModelError(f"Cannot fit a model to '{coll.name}': {error}") from error
+    sliders.orient(model, axes.BLENDER_UP, axes.BLENDER_FORWARD)    # positive = open, raise, ... (core.sliders)
     return BuildPlan(take=coll, markers=markers, labels=labels, model=model, n_gaps=n_gaps,
                      n_frames=int(frames.size), unassigned=unassigned)
 
@@ -182,8 +183,7 @@ def _variance_text(model) -> str:
 
 
 class ORTHOFACE_OT_build_model(OrthoFaceOperator, TakeProperty, props.BuildOptions, bpy.types.Operator):
-    """Fit the orthogonal blendshape model (one PCA per region) to a take's region markers and make the model
-    object: a mesh over the markers with one shape key per blendshape"""
+    """Fit the blendshape model to the take: a few sliders (shape keys) for each face region"""
     bl_idname = "orthoface.build_model"
     bl_label = "Build Model"
     bl_options = {'REGISTER', 'UNDO'}
@@ -317,8 +317,7 @@ def write_projection(plan: ProjectionPlan) -> None:
 
 
 class ORTHOFACE_OT_project_take(OrthoFaceOperator, TakeProperty, ModelProperty, bpy.types.Operator):
-    """Project a take onto the model: key every blendshape's shape key on every frame (one F-curve per
-    blendshape, grouped by region) and keep each frame's residual, so baking gives the take back"""
+    """Key the model's sliders on every frame of the take, so the curves can be edited"""
     bl_idname = "orthoface.project_take"
     bl_label = "Project Take"
     bl_options = {'REGISTER', 'UNDO'}

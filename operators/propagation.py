@@ -64,8 +64,8 @@ class PropagationResult:
     def warning(self, threshold: float | None) -> str:
         if self.unnatural_frame is None:
             return ""
-        return (f"Frame {self.unnatural_frame:g} is outside the training motion after propagation "
-                f"(naturalness {self.naturalness:.1f} > {threshold:.1f})")
+        return (f"Frame {self.unnatural_frame:g} is an unusual pose after propagation, beyond anything captured "
+                f"({self.naturalness:.1f} > {threshold:.1f})")
 
 
 
@@ -356,8 +356,7 @@ def propagate_model_edits(obj) -> PropagationResult:
 
 
 class ORTHOFACE_OT_propagate_edits(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Spread your edits of some regions' blendshape curves to the rest of the face (locked regions never
-    move), using the model's propagation method, strength and edit falloff"""
+    """Spread your edits of some regions to the rest of the face; locked regions never move"""
     bl_idname = "orthoface.propagate_edits"
     bl_label = "Propagate Edits"
     bl_options = {'REGISTER', 'UNDO'}

@@ -228,8 +228,7 @@ _ENGINE_ITEMS = [('WORKBENCH', "Workbench", "Fast solid shading"), ('CYCLES', "C
 
 
 class ORTHOFACE_OT_render_preview(OrthoFaceOperator, ModelProperty, bpy.types.Operator):
-    """Render the three-panel comparison (original | edit only | edit + propagation), labelled, with the camera
-    framed on the face: a PNG for one frame, an image sequence or a video for a range"""
+    """Render the side-by-side comparison to an image, an image sequence or a video"""
     bl_idname = "orthoface.render_preview"
     bl_label = "Render Preview"
     bl_options = {'REGISTER', 'UNDO'}          # it makes the comparison and its camera when missing
@@ -239,9 +238,12 @@ class ORTHOFACE_OT_render_preview(OrthoFaceOperator, ModelProperty, bpy.types.Op
     filepath: StringProperty(name="File", default="//orthoface_preview.png", subtype='FILE_PATH',
                              description="PNG for one frame; a prefix for a PNG sequence, or .mp4/.mkv/.avi/.mov "
                                          "for a video")
-    engine: EnumProperty(name="Engine", items=_ENGINE_ITEMS, default='WORKBENCH')
-    resolution_x: IntProperty(name="Width", default=1920, min=16, max=16384)
-    resolution_y: IntProperty(name="Height", default=640, min=16, max=16384)
+    engine: EnumProperty(name="Engine", items=_ENGINE_ITEMS, default='WORKBENCH',
+                         description="The render engine: Workbench is fast; Cycles and Eevee are slower")
+    resolution_x: IntProperty(name="Width", default=1920, min=16, max=16384,
+                              description="Width of the rendered image in pixels (the three panels side by side)")
+    resolution_y: IntProperty(name="Height", default=640, min=16, max=16384,
+                              description="Height of the rendered image in pixels")
     display: EnumProperty(name="Display", items=_DISPLAY + [('CURRENT', "As Shown", "Keep what is shown")],
                           default='CURRENT',
                           description="Faces or marker points in each panel. Face with no face mesh bound renders "
@@ -250,6 +252,22 @@ class ORTHOFACE_OT_render_preview(OrthoFaceOperator, ModelProperty, bpy.types.Op
     @classmethod
     def poll(cls, context):
         return object_mode_poll(cls, context) and projected_model_poll(cls, context)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self, width=420)
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "filepath")            # FILE_PATH: its folder button opens the file browser
+        col = layout.column(align=True)
+        col.prop(self, "frame_start")
+        col.prop(self, "frame_end")
+        layout.prop(self, "engine")
+        col = layout.column(align=True)
+        col.prop(self, "resolution_x")
+        col.prop(self, "resolution_y")
+        layout.prop(self, "display")
 
     def run(self, context):
         model_obj = find_model_object(context, self.model)

@@ -35,8 +35,7 @@ def add_sample_face(context, name: str = SAMPLE_FACE_NAME):
 
 
 class ORTHOFACE_OT_add_sample_face(OrthoFaceOperator, bpy.types.Operator):
-    """Add the sample face (ICT-FaceKit, MIT) at the 3D cursor: metres, facing -Y like an imported take, with
-    eyeballs and its 51 ARKit shape keys (jawOpen, eyeBlinkLeft, ...)"""
+    """Add the sample face (ICT-FaceKit, MIT) at the 3D cursor, facing -Y as a take does, with 51 ARKit shape keys"""
     bl_idname = "orthoface.add_sample_face"
     bl_label = "Add Sample Face"
     bl_options = {'REGISTER', 'UNDO'}

@@ -14,7 +14,9 @@ def projected(scene, run_op, core, take_data, tmp_path, schema):
     take = core.synth.demo_take(seconds=2.0, rate=60.0, seed=2)
     path = tmp_path / "demo.csv"
     core.mocap.write(take, str(path))
-    return import_and_project(run_op, path)[1]
+    obj = import_and_project(run_op, path)[1]
+    obj.orthoface.edit_falloff = 0          # these tests count the frames an edit changes: no falloff unless set
+    return obj
 
 
 @pytest.fixture
@@ -381,8 +383,8 @@ def test_naturalness_warning_when_propagation_leaves_the_training_motion(live, p
     model = addon_module("operators.model").get_model(obj)
     _edit(obj, blend_data, model, "jaw", [60.0], 9.0)           # 9σ: far outside the take, on a slider yet
     _update()
-    assert "Frame 60 is outside the training motion" in live.status(obj)["warning"]
-    assert "naturalness" in live.header_text(bpy.context.scene)
+    assert "Frame 60 is an unusual pose" in live.status(obj)["warning"]
+    assert "beyond anything captured" in live.header_text(bpy.context.scene)
     _edit(obj, blend_data, model, "jaw", [60.0], -9.0)          # back toward the take: no warning
     _update()
     assert live.status(obj)["warning"] == ""
@@ -402,7 +404,9 @@ def test_an_edit_past_the_slider_limit_is_refused_and_propagates_nothing(project
     out = run_op(bpy.ops.orthoface.propagate_edits, model=obj.name)
     assert not out.finished
     [message] = out.messages("ERROR")
-    assert f"{name} would reach" in message and "at frame 60" in message and "±10 σ slider limit" in message
+    # The first blendshape past the limit is named: the edited one, or one the propagation would fling.
+    assert " would reach " in message and "at frame 60" in message and "±10 σ slider limit" in message
+    assert message.split("Refused: ", 1)[1].split(" would", 1)[0] in model.names
     after = blend_data.read_shape_key_values(key, model.names, FRAMES)
     k = model.names.index(name)
     changed = np.abs(after - before) > 1e-6
@@ -589,7 +593,7 @@ def test_panels_show_live_state_refusals_naturalness_and_backups(live, projected
     assert ("operator", "orthoface.live_propagation") in weights
     shown = [entry[2] for entry in weights if entry[:2] == ("prop", "OrthoFaceModelSettings")]
     assert {"method", "strength", "edit_falloff"} <= set(shown)
-    assert any(entry[0] == "progress" and entry[1].startswith("Naturalness") for entry in weights)
+    assert any(entry[0] == "progress" and entry[1].startswith("Unusual pose") for entry in weights)
     obj.orthoface.lock_jaw = True
     _edit(obj, blend_data, model, "jaw", FRAMES[10:12], 1.0)
     _update()
@@ -599,8 +603,7 @@ def test_panels_show_live_state_refusals_naturalness_and_backups(live, projected
     live.stop_live(bpy.context.scene)
     take = bpy.data.collections[obj[schema.MODEL_TAKE_KEY]]
     assert run_op(bpy.ops.orthoface.project_take, take=take.name, model=obj.name).finished
-    output = draw("VIEW3D_PT_orthoface_output")
-    assert ("operator", "orthoface.restore_weights_backup") in output
+    assert ("operator", "orthoface.restore_weights_backup") in draw("VIEW3D_PT_orthoface_model")
 
 
 # ----------------------------------------------------------------------------------------------------------
