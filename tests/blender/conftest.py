@@ -164,3 +164,14 @@ def projected(scene, run_op, core, tmp_path):
     take, coll = import_demo(run_op, core, tmp_path, seconds=2.0, rate=60.0)
     assert run_op(bpy.ops.orthoface.auto_regions, take=coll.name).finished
     return take, build_and_project(run_op, coll)
+
+
+@pytest.fixture
+def projected_demo(scene, run_op, core, take_data, tmp_path, schema):
+    """A 2 s demo take imported, its model built and projected; Edit Falloff 0."""
+    take = core.synth.demo_take(seconds=2.0, rate=60.0, seed=2)
+    path = tmp_path / "demo.csv"
+    core.mocap.write(take, str(path))
+    obj = import_and_project(run_op, path)[1]
+    obj.orthoface.edit_falloff = 0          # these tests count the frames an edit changes: no falloff unless set
+    return obj

@@ -4,19 +4,19 @@ synthetic events, undo, refusals, and backups."""
 import bpy
 import numpy as np
 import pytest
-from conftest import import_and_project
+from weight_edits import FRAMES
+from weight_edits import curves as _curves
+from weight_edits import edit_keys as _edit
+from weight_edits import fcurve_of as _fcurve
+from weight_edits import sigma_propagate as _sigma_propagate
+from weight_edits import update as _update
 
 from cli.headless import addon_module
 
 
 @pytest.fixture
-def projected(scene, run_op, core, take_data, tmp_path, schema):
-    take = core.synth.demo_take(seconds=2.0, rate=60.0, seed=2)
-    path = tmp_path / "demo.csv"
-    core.mocap.write(take, str(path))
-    obj = import_and_project(run_op, path)[1]
-    obj.orthoface.edit_falloff = 0          # these tests count the frames an edit changes: no falloff unless set
-    return obj
+def projected(projected_demo):
+    return projected_demo
 
 
 @pytest.fixture
@@ -28,38 +28,6 @@ def live(projected, run_op):
     yield module
     if module.is_live(bpy.context.scene):
         module.stop_live(bpy.context.scene)
-
-
-FRAMES = np.arange(1, 121, dtype=float)
-
-
-def _curves(obj, blend_data, names, frames=FRAMES):
-    return blend_data.read_shape_key_values(obj.data.shape_keys, names, frames)
-
-
-def _fcurve(obj, blend_data, name):
-    return blend_data.find_fcurve(obj.data.shape_keys, blend_data.shape_key_data_path(name))
-
-
-def _edit(obj, blend_data, model, region, frames, amount, component=0):
-    """Raise ``region``'s blendshape by ``amount`` σ on ``frames``: what dragging its keys in the Graph Editor
-    does (values set through RNA, which tags the depsgraph as the editor does). Returns its name."""
-    name = model.names[model.region_components[region][component]]
-    fcurve = _fcurve(obj, blend_data, name)
-    key_frames, values = blend_data.read_fcurve_keys(fcurve)
-    for index in np.flatnonzero(np.isin(key_frames, frames)):
-        point = fcurve.keyframe_points[int(index)]
-        point.co = (point.co[0], point.co[1] + amount)
-    return name
-
-
-def _update():
-    bpy.context.view_layer.update()
-
-
-def _sigma_propagate(model, before_values, after_values, **kwargs):
-    sigma = model.standard_deviations
-    return model.propagate(before_values * sigma, after_values * sigma, **kwargs) / sigma
 
 
 # ----------------------------------------------------------------------------------------------------------
